@@ -44,8 +44,13 @@ class PilController:
     Attributes
     ----------
     nx, nr, nz, nu : int
-    last_instructions : int
-        Instructions executed by the latest call (see module caveats).
+    last_instructions : int or None
+        Instructions executed by the latest call while ``count_instructions``
+        is on (see module caveats); None while it is off.
+    count_instructions : bool
+        Count each call's instructions (a Python hook per instruction: about
+        ten times slower). Off, a runaway step is still stopped after
+        ``max_instructions`` (unicorn's own instruction limit).
     """
 
     def __init__(self, artifacts, *, max_instructions=1_000_000):
@@ -95,12 +100,25 @@ class PilController:
         self._init_addr = syms[f"{p}_init"]
         self._step_addr = syms[f"{p}_step"]
         self._count = 0
-        mu.hook_add(uc.UC_HOOK_CODE, self._on_code)
+        self._hook = None
+        self.count_instructions = True
         self._s = _SCRATCH
         self._x = self._s + 256
         self._r = self._x + 4 * max(self.nx, 1)
         self._u = self._r + 4 * max(self.nr, 1)
         self.reset()
+
+    @property
+    def count_instructions(self) -> bool:
+        return self._hook is not None
+
+    @count_instructions.setter
+    def count_instructions(self, on: bool) -> None:
+        if on and self._hook is None:
+            self._hook = self._mu.hook_add(self._uc_mod.UC_HOOK_CODE, self._on_code)
+        elif not on and self._hook is not None:
+            self._mu.hook_del(self._hook)
+            self._hook = None
 
     def _on_code(self, mu, address, size, user):
         self._count += 1
@@ -116,11 +134,13 @@ class PilController:
         mu.reg_write(arm.UC_ARM_REG_SP, _STACK_TOP)
         mu.reg_write(arm.UC_ARM_REG_LR, _RETURN | 1)
         self._count = 0
-        mu.emu_start(addr | 1, _RETURN)
+        counting = self._hook is not None
+        # without the hook, unicorn's own limit stops a runaway step
+        mu.emu_start(addr | 1, _RETURN, count=0 if counting else self._max)
         if mu.reg_read(arm.UC_ARM_REG_PC) & ~1 != _RETURN:
-            raise RuntimeError(f"PIL call at {addr:#x} did not return "
-                               f"({self._count} instructions)")
-        self.last_instructions = self._count
+            ran = f"{self._count} instructions" if counting else f"over {self._max} instructions"
+            raise RuntimeError(f"PIL call at {addr:#x} did not return ({ran})")
+        self.last_instructions = self._count if counting else None
         return mu.reg_read(arm.UC_ARM_REG_R0)
 
     def reset(self):

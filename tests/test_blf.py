@@ -20,6 +20,10 @@ from verify import tolerances
 
 RATE = 1000.0
 
+#: entries between joints of a dense LMI (13) solve are Clarabel's noise: its default
+#: tolerances are ~1e-8 relative, so anything structural would be far above this
+PINCHED_NOISE_REL = 1e-6
+
 #: relative accuracy of the gamma bisection against the bounded-real-lemma
 #: bisection: the LMI bisection stops at a bracket of
 #: blf.GAMMA_BISECTION_REL and Clarabel's margin lmi_eps = 1e-4 shifts the
@@ -119,6 +123,21 @@ def test_lmi_certificate_recomputed(design):
     assert design.sigma_max_eig < 0 and design.P_min_eig > 0
 
 
+def test_p_is_the_dense_solve_pinched_to_the_joint_structure(design):
+    # Exactly zero between joints (the pinching argument of the module
+    # docstring); what was dropped is solver noise, and the rest is the
+    # dense LMI (13) solve over all 2n states at the same gamma and box.
+    n = design.n
+    joint = np.arange(2 * n) % n
+    between = joint[:, None] != joint[None, :]
+    assert np.all(design.P[between] == 0.0)
+    assert design.P_pinched_max_rel < PINCHED_NOISE_REL
+    A_K = design.A + design.B @ design.K_star
+    dense = blf._solve_lmi13(A_K, design.B, gamma=design.gamma, zeta1=design.zeta1, Q_x=design.Q_x,
+                             Q_zeta=design.Q_zeta, eps=design.options["lmi_eps"], box=design.r).values["P"]
+    np.testing.assert_array_equal(design.P[~between], dense[~between])
+
+
 def _hinf_below(A, Bw, C, level):
     """Bounded-real lemma (Hamiltonian test): ||C (sI - A)^-1 Bw||_inf < level."""
     if np.max(np.linalg.eigvals(A).real) >= 0:
@@ -141,6 +160,10 @@ def test_gamma_max_agrees_with_bounded_real_lemma(design):
             hi = mid
     assert design.gamma_max == pytest.approx(lo, rel=GAMMA_MAX_REL)
     assert design.gamma == pytest.approx(0.5 * design.gamma_max)
+    # and the LMI itself decides the bracket: feasible at gamma_max, not just past it
+    kw = dict(zeta1=design.zeta1, Q_x=design.Q_x, Q_zeta=design.Q_zeta, eps=design.options["lmi_eps"])
+    assert blf._feasible(A_K, design.B, gamma=design.gamma_max, **kw)
+    assert not blf._feasible(A_K, design.B, gamma=design.gamma_max * (1 + 2 * blf.GAMMA_BISECTION_REL), **kw)
 
 
 def test_lmi_infeasible_is_design_error(plant):

@@ -18,13 +18,13 @@ DURATION = "1.0"
 @pytest.fixture(scope="module")
 def good_build(tmp_path_factory):
     out = tmp_path_factory.mktemp("out")
-    return build(DESIGN, out, duration=float(DURATION))
+    return build(DESIGN, out, duration=float(DURATION), with_plots=False)
 
 
 def _killed_build(out: Path, point: str) -> int:
     env = {**os.environ, KILL_AT_ENV: point}
     r = subprocess.run([sys.executable, "-m", "verify.pipeline", "--out", str(out), "--duration", DURATION,
-                        str(DESIGN)], env=env, capture_output=True, text=True, timeout=300)
+                        "--no-plots", str(DESIGN)], env=env, capture_output=True, text=True, timeout=300)
     return r.returncode
 
 
@@ -44,7 +44,7 @@ def test_a_kill_keeps_the_last_good_build_and_the_next_build_cleans_up(good_buil
         assert (out / good_build.name / "metrics.json").read_text() == before
     # ...the next build of the design restores the last good build if it was set aside, removes the rest,
     # and installs the new one
-    new = build(DESIGN, out, duration=float(DURATION))
+    new = build(DESIGN, out, duration=float(DURATION), with_plots=False)
     assert sorted(p.name for p in out.iterdir()) == [good_build.name]
     assert json.loads((new / "metrics.json").read_text())["verification"] == "pass"
 

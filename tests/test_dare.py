@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+import control
 import scipy.linalg
 
 import plants
@@ -34,7 +35,7 @@ def test_scalar_closed_form(a, b, q, r):
     assert sol.spectral_radius < 1
 
 
-def test_random_systems_against_scipy_and_doubling():
+def test_random_systems_against_scipy_doubling_and_python_control():
     rng = np.random.default_rng(7)
     for _ in range(10):
         n, m = 4, 2
@@ -44,7 +45,9 @@ def test_random_systems_against_scipy_and_doubling():
         R = np.diag(rng.uniform(0.1, 2.0, m))
         sol = dare.solve(A, B, Q, R)
         assert sol.residuals["scipy"] < RESIDUAL_F64 and sol.residuals["doubling"] < RESIDUAL_F64
-        assert sol.rel_diff["doubling"] < AGREE_F64 and sol.rel_diff["control"] < AGREE_F64
+        assert sol.rel_diff["doubling"] < AGREE_F64
+        Kc, _, _ = control.dare(A, B, Q, R)
+        assert np.linalg.norm(sol.K - Kc) / np.linalg.norm(Kc) < AGREE_F64
         # the gain is the LQ gain of the solution, and it stabilizes
         np.testing.assert_allclose(sol.gain, np.linalg.solve(R + B.T @ sol.K @ B, B.T @ sol.K @ A))
         assert np.abs(np.linalg.eigvals(A - B @ sol.gain)).max() == pytest.approx(sol.spectral_radius)
@@ -89,6 +92,5 @@ def test_unreliable_solution_is_a_design_error_naming_the_fix():
 def test_checks_are_named_figures():
     sol = dare.solve([[1.0]], [[1.0]], [[1.0]], [[1.0]])
     c = sol.checks("dare")
-    assert set(c) == {"dare_residual_scipy", "dare_residual_control", "dare_residual_doubling",
-                      "dare_rel_diff_control", "dare_rel_diff_doubling"}
-    assert sol.worst == max(c["dare_residual_scipy"], c["dare_rel_diff_control"], c["dare_rel_diff_doubling"])
+    assert set(c) == {"dare_residual_scipy", "dare_residual_doubling", "dare_rel_diff_doubling"}
+    assert sol.worst == max(c["dare_residual_scipy"], c["dare_rel_diff_doubling"])

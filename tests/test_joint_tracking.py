@@ -247,7 +247,7 @@ def test_every_robot_family_builds_on_ur5(family, tmp_path):
                                    # the 100 Hz Block Control law does not survive the firmware's one sample of
                                    # delay on the UR5 (drivers off at sample 17): its measured loop is reported
                                    board='[board]\nmeasured_loop = "report"\n' if family == "hinf_block" else ""))
-    out = build(p, tmp_path / "build", duration=UR5_WINDOW[family])
+    out = build(p, tmp_path / "build", duration=UR5_WINDOW[family], with_plots=False)
     m = json.loads((out / "metrics.json").read_text())
     names = [c["name"] for c in m["checks"]]
     assert m["verification"] == "pass" and "per_step" in names

@@ -160,7 +160,7 @@ def test_design_with_a_urdf_path(tmp_path):
 
     shutil.copy(plants.ROBOTS_DIR / "arm2.urdf", tmp_path / "my_arm.urdf")
     p = _with(tmp_path, "arm2_pdff.toml", 'robot = "arm2"', 'urdf = "my_arm.urdf"')
-    out = build(p, tmp_path / "out", duration=0.2)
+    out = build(p, tmp_path / "out", duration=0.2, with_plots=False)
     m = json.loads((out / "metrics.json").read_text())
     assert m["per_step"]["pass"] and m["per_step"]["samples"] == 200
 
@@ -174,7 +174,7 @@ def test_plant_table_needs_exactly_one_source(tmp_path):
 def test_main_builds_in_parallel_and_reports_every_failure(tmp_path, capsys):
     bad = _with(tmp_path, "arm2_pdff.toml", "bandwidth = 30.0", "bandwith = 30.0")
     out = tmp_path / "out"
-    rc = main(["--jobs", "2", "--duration", "0.2", "--out", str(out), str(bad), str(DESIGNS / "arm2_pdff.toml")])
+    rc = main(["--jobs", "2", "--duration", "0.2", "--no-plots", "--out", str(out), str(bad), str(DESIGNS / "arm2_pdff.toml")])
     assert rc == 1  # one design failed...
     # ...and the others were still built, in full
     assert (out / "arm2_pdff" / "metrics.json").is_file()
@@ -204,7 +204,7 @@ def test_a_failed_check_fails_the_build_and_keeps_the_last_good_one(tmp_path, ar
     before = (out / "arm2_pdff" / "metrics.json").read_text()
     monkeypatch.setattr(tolerances, "STEP_REL_F32", 1e-15)
     with pytest.raises(VerificationFailed) as exc:
-        build(DESIGNS / "arm2_pdff.toml", out, duration=0.2)
+        build(DESIGNS / "arm2_pdff.toml", out, duration=0.2, with_plots=False)
     assert [c.name for c in exc.value.failed] == ["per_step"]
     assert "per_step: generated C vs numpy step" in str(exc.value) and "tolerance 1e-15" in str(exc.value)
     assert (out / "arm2_pdff" / "metrics.json").read_text() == before
@@ -230,7 +230,7 @@ def test_variants_are_built_and_tabulated(tmp_path):
     p.write_text((DESIGNS / "arm2_pdff.toml").read_text()
                  + '\n[[variants]]\nname = "slow"\nlaw.options = { bandwidth = 20.0 }\n'
                  + '\n[[variants]]\nname = "fast"\nlaw.options = { bandwidth = 25.0 }\n')
-    out = build(p, tmp_path / "out", duration=0.2)
+    out = build(p, tmp_path / "out", duration=0.2, with_plots=False)
     m = json.loads((out / "metrics.json").read_text())
     rows = {r["name"]: r for r in m["variants"]}
     assert set(rows) == {"slow", "fast"} and all(r["error"] is None for r in rows.values())
@@ -254,7 +254,7 @@ def test_a_missed_budget_fails_the_build_saying_by_how_much(tmp_path, monkeypatc
 
     monkeypatch.setattr(budget, "LOAD_LIMIT_PCT", 1e-4)  # % of the 0.2 s period = 24 cycles: no step fits
     with pytest.raises(VerificationFailed) as exc:
-        build(DESIGNS / "cart_table_lmi.toml", tmp_path / "out", duration=1.0)
+        build(DESIGNS / "cart_table_lmi.toml", tmp_path / "out", duration=1.0, with_plots=False)
     assert [c.name for c in exc.value.failed] == ["budget"]
     assert "MISSED: cycles_per_step" in str(exc.value) and "load_pct" in str(exc.value) and "(by " in str(exc.value)
     assert not (tmp_path / "out" / "cart_table_lmi").exists()

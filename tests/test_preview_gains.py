@@ -53,7 +53,7 @@ def test_checks_of_the_riccati_equation(plant, R, Q):
     g = preview_gains.solve(plant.A, plant.B, plant.C, Q=Q, R=R, n_preview=10)
     c = g.checks
     assert c["dare_residual_scipy"] < RESIDUAL_F64 and c["dare_residual_doubling"] < RESIDUAL_F64
-    assert c["dare_rel_diff_doubling"] < AGREE_F64 and c["dare_rel_diff_control"] < AGREE_F64
+    assert c["dare_rel_diff_doubling"] < AGREE_F64
     assert np.linalg.eigvalsh(g.K).min() > 0
     assert 0 < c["spectral_radius"] < 1
     assert g.G_d[0] == -g.G_I  # G_d(1) = -G_I (Kajita 2003 eq. 19)

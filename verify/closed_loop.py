@@ -260,6 +260,12 @@ def float32_ulp_distance(a, b) -> np.ndarray:
     return np.abs(ordered(a) - ordered(b))
 
 
+# Instructions per step are counted on the first samples only: the count
+# needs a Python hook per instruction (ten times the emulation cost), and a
+# step's path length barely varies (the budget measures the worst case).
+PIL_COUNTED_SAMPLES = 50
+
+
 def processor_in_the_loop(target, traj: Trajectory, *, u_scale: float, max_samples: int = 2000) -> dict:
     """Replay a generated-C run's inputs on the target build and compare.
 
@@ -281,16 +287,19 @@ def processor_in_the_loop(target, traj: Trajectory, *, u_scale: float, max_sampl
         ``samples``, ``max_ulp`` and ``mean_ulp`` of u (target vs host),
         ``max_abs_u_diff``, ``max_eps_of_scale`` (= max |du| / (eps32 u_scale)),
         ``bit_identical_fraction``, ``status_mismatches``, and the
-        instruction counts per step (``instructions_mean``, ``_max``).
+        instruction counts per step over the first ``PIL_COUNTED_SAMPLES``
+        (``instructions_mean``, ``_max``, ``instructions_counted_samples``).
     """
     n = min(max_samples, len(traj.t))
     target.reset()
     ulps, diffs, counts, mismatches = [], [], [], 0
     for k in range(n):
+        target.count_instructions = k < PIL_COUNTED_SAMPLES
         u, status = target.step(traj.y[k], traj.r[k])
         ulps.append(float32_ulp_distance(u, traj.u[k]).max(initial=0))
         diffs.append(float(np.abs(u - traj.u[k]).max(initial=0.0)))
-        counts.append(target.last_instructions)
+        if target.last_instructions is not None:
+            counts.append(target.last_instructions)
         mismatches += int(status != traj.status[k])
     ulps = np.array(ulps)
     eps32 = float(np.finfo(np.float32).eps)
@@ -300,4 +309,4 @@ def processor_in_the_loop(target, traj: Trajectory, *, u_scale: float, max_sampl
             "bit_identical_fraction": float(np.mean(ulps == 0)) if n else 1.0,
             "status_mismatches": mismatches,
             "instructions_mean": float(np.mean(counts)) if n else 0.0,
-            "instructions_max": int(max(counts, default=0))}
+            "instructions_max": int(max(counts, default=0)), "instructions_counted_samples": len(counts)}

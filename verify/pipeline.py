@@ -606,11 +606,11 @@ def write_summary(out_root: Path, failures: dict | None = None) -> Path:
     return path
 
 
-def _build_one(design: Path, out_root: Path, duration, update_golden: bool = False):
+def _build_one(design: Path, out_root: Path, duration, update_golden: bool = False, with_plots: bool = True):
     """Build one design and return ``(design, ok, one-line result)`` (runs in a worker process)."""
     t0 = time.perf_counter()
     try:
-        out = build(design, out_root, duration=duration, update_golden=update_golden)
+        out = build(design, out_root, duration=duration, update_golden=update_golden, with_plots=with_plots)
     except Exception as exc:  # report every design, then fail
         return design, False, f"FAILED {design}: {type(exc).__name__}: {exc}"
     m = json.loads((out / "metrics.json").read_text())
@@ -628,6 +628,8 @@ def main(argv=None) -> int:
     parser.add_argument("--jobs", type=int, default=1, help="designs built in parallel, one process each (default 1)")
     parser.add_argument("--update-golden", action="store_true",
                         help="rewrite designs/golden/<design>.json from these builds (review the diff)")
+    parser.add_argument("--no-plots", dest="plots", action="store_false",
+                        help="draw no plots (quick checks; report.md says none were drawn)")
     args = parser.parse_args(argv)
     if args.jobs < 1:
         parser.error("--jobs must be at least 1")
@@ -644,14 +646,15 @@ def main(argv=None) -> int:
     if args.jobs == 1 or len(args.designs) == 1:
         for d in args.designs:
             print(f"building {d} ...", flush=True)
-            report(*_build_one(d, args.out, args.duration, args.update_golden))
+            report(*_build_one(d, args.out, args.duration, args.update_golden, args.plots))
     else:
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
 
         # spawn: each worker imports casadi/pinocchio afresh instead of forking their state
         with ProcessPoolExecutor(max_workers=args.jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
-            futures = [pool.submit(_build_one, d, args.out, args.duration, args.update_golden) for d in args.designs]
+            futures = [pool.submit(_build_one, d, args.out, args.duration, args.update_golden, args.plots)
+                       for d in args.designs]
             for f in futures:  # in the order given, whatever order they finish in
                 report(*f.result())
     print(f"summary: {write_summary(args.out, failures)}")

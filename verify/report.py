@@ -225,7 +225,8 @@ def write_report(out_dir: Path, *, name: str, title: str, design, law, scenario,
                   f"{100 * pil['bit_identical_fraction']:.1f} % of the samples (max {pil['max_ulp']} ulp of u itself, "
                   f"where u is a small difference of large terms); status flags differ in "
                   f"{pil['status_mismatches']} samples.",
-                  f"- Instructions per step: mean {pil['instructions_mean']:.0f}, max {pil['instructions_max']} "
+                  f"- Instructions per step over the first {pil['instructions_counted_samples']} samples: mean "
+                  f"{pil['instructions_mean']:.0f}, max {pil['instructions_max']} "
                   f"(unicorn's count; a close lower bound, see codegen/pil.py), i.e. about "
                   f"{pil['instructions_max'] / 120:.1f}-{2 * pil['instructions_max'] / 120:.1f} us at 120 MHz for "
                   f"CPI 1-2, against a period of {law.period * 1e6:.0f} us.", ""]

@@ -105,6 +105,19 @@ Ackermann formula the seed cites reduces to Ackermann's formula per chain
 closed-loop eigenvalues).  LMI (13) and the bisection on gamma go through
 :func:`synth.solvers.lmi.solve` (each inequality named, its eigenvalues
 re-checked in numpy).
+
+**Structure of P (ours, lossless).**  With every chain placed at the same
+poles, ``Q_x = I``, ``Q_zeta = I`` and ``D = B``, every matrix of (13) is
+block diagonal over the joints' ``(q_i, v_i)`` pairs.  If a full P solves
+(13), so does its pinching (keep each pair's 2 x 2 block, zero the rest):
+pinching maps ``Sigma(P)`` to the pinching of ``Sigma(P)``, which keeps its
+sign, and the box constraint ``mu I <= R P R <= t I`` likewise.  So (13) is
+feasible iff the one-chain LMI (3 x 3) is: the bisection for gamma_max runs
+on one chain.  The final P is the dense solve at the chosen gamma, pinched:
+its entries between joints are solver noise (1e-12 of P and below, reported
+as ``P_pinched_max_rel``) that the generated C would otherwise multiply out
+every step; the certificate is re-checked on the full ``Sigma(P)`` of the
+pinched P.
 """
 from __future__ import annotations
 
@@ -174,6 +187,11 @@ MU_SCALE = 1e-2
 #: relative width of the gamma bracket at which the bisection stops; ours
 GAMMA_BISECTION_REL = 1e-3
 
+#: the bounded-real lemma's Hamiltonian has an eigenvalue on the imaginary
+#: axis at the edge; |Re| below this, relative to max |A_K|, counts as on it
+#: (eigenvalue round-off ~1e-13 relative; ours)
+BRL_AXIS_REL = 1e-9
+
 
 # ---------------------------------------------------------------------------
 # LMI (13)
@@ -235,12 +253,44 @@ def _feasible(A_K, D, *, gamma, zeta1, Q_x, Q_zeta, eps) -> bool:
     return True
 
 
+def bounded_real_edge(A_K, D, *, zeta1, Q_x, Q_zeta, iterations: int = 60) -> float:
+    """The gamma at which LMI (13) stops being strictly feasible, by the bounded-real lemma.
+
+    Sigma(P) < 0 is feasible iff ``A_K + gamma I`` is Hurwitz and
+    ``||Q_x^(1/2) (sI - A_K - gamma I)^-1 D Q_zeta^(-1/2)||_inf < zeta1^(-1/2)``
+    (module docstring item 4): the norm is below the level iff the
+    Hamiltonian has no eigenvalue on the imaginary axis. Bisection in numpy
+    (microseconds a step); it only proposes where :func:`gamma_max_lmi`
+    looks, the LMI solves decide.
+    """
+    N = A_K.shape[0]
+    Bw = D @ np.linalg.inv(np.linalg.cholesky(Q_zeta)).T
+    C = np.linalg.cholesky(Q_x).T
+    level = 1.0 / math.sqrt(zeta1)
+    scale = max(1.0, float(np.max(np.abs(A_K))))
+
+    def below(g):
+        A = A_K + g * np.eye(N)
+        H = np.block([[A, Bw @ Bw.T / level ** 2], [-C.T @ C, -A.T]])
+        return bool(np.min(np.abs(np.linalg.eigvals(H).real)) > BRL_AXIS_REL * scale)
+
+    lo, hi = 0.0, -float(np.max(np.real(np.linalg.eigvals(A_K))))
+    if not below(lo):
+        return 0.0
+    for _ in range(iterations):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if below(mid) else (lo, mid)
+    return lo
+
+
 def gamma_max_lmi(A_K, D, *, zeta1, Q_x, Q_zeta, eps) -> float:
     """Largest gamma for which LMI (13) is feasible (certificate included), by bisection.
 
     The upper end starts at ``-max Re eig(A_K)`` (``A_K + gamma I`` must
     stay Hurwitz); the bracket is halved until its width is
-    :data:`GAMMA_BISECTION_REL` of the upper end.
+    :data:`GAMMA_BISECTION_REL` of the upper end. Every end is decided by
+    an LMI solve; the bounded-real edge (:func:`bounded_real_edge`) only
+    places the first two solves, so a dozen solves become three or four.
 
     Returns
     -------
@@ -248,13 +298,29 @@ def gamma_max_lmi(A_K, D, *, zeta1, Q_x, Q_zeta, eps) -> float:
         A certified gamma within the bracket of the supremum, or 0.0 if
         even gamma = 0 is infeasible.
     """
+    def feasible(g):
+        return _feasible(A_K, D, gamma=g, zeta1=zeta1, Q_x=Q_x, Q_zeta=Q_zeta, eps=eps)
+
     hi = -float(np.max(np.real(np.linalg.eigvals(A_K))))
     lo = 0.0
-    if not _feasible(A_K, D, gamma=0.0, zeta1=zeta1, Q_x=Q_x, Q_zeta=Q_zeta, eps=eps):
+    guess = bounded_real_edge(A_K, D, zeta1=zeta1, Q_x=Q_x, Q_zeta=Q_zeta)
+    # the margin eps moves the LMI's edge a little below the exact one: try just below, then further
+    for below in (0.5 * GAMMA_BISECTION_REL, 4.0 * GAMMA_BISECTION_REL):
+        g = guess * (1.0 - below)
+        if g <= 0.0:
+            break
+        if feasible(g):
+            lo = g
+            above = guess * (1.0 + 0.5 * GAMMA_BISECTION_REL)
+            if above < hi and not feasible(above):
+                hi = above
+            break
+        hi = g
+    if lo == 0.0 and not feasible(0.0):
         return 0.0
     while hi - lo > GAMMA_BISECTION_REL * hi:  # hi > 0: the poles are in the open left half plane
         mid = 0.5 * (lo + hi)
-        if _feasible(A_K, D, gamma=mid, zeta1=zeta1, Q_x=Q_x, Q_zeta=Q_zeta, eps=eps):
+        if feasible(mid):
             lo = mid
         else:
             hi = mid
@@ -301,6 +367,10 @@ class BLFDesign:
     zeta0, zeta1 : float
     Q_x, Q_zeta : numpy.ndarray
     P : numpy.ndarray (2n, 2n)
+        Zero between joints (module docstring, structure of P).
+    P_pinched_max_rel : float
+        Largest entry between joints of the dense solve, relative to the
+        largest of P: what the pinching dropped.
     sigma_max_eig, P_min_eig : float
         Certificate of (13), recomputed in numpy from P: max eigenvalue of
         Sigma(P) (< 0) and min eigenvalue of P (> 0).
@@ -332,6 +402,7 @@ class BLFDesign:
     Q_x: np.ndarray
     Q_zeta: np.ndarray
     P: np.ndarray
+    P_pinched_max_rel: float
     sigma_max_eig: float
     P_min_eig: float
     r: np.ndarray
@@ -374,6 +445,7 @@ class BLFDesign:
             "lmi_sigma_max_eig": self.sigma_max_eig,
             "lmi_P_min_eig": self.P_min_eig,
             "P_cond": float(np.linalg.cond(self.P)),
+            "P_pinched_max_rel": self.P_pinched_max_rel,
             "x_plus": self.x_plus,
             "x_plus_eq6": self.x_plus_eq6,
             "p": self.p, "lambda": self.lam, "varrho": self.varrho,
@@ -393,7 +465,8 @@ class BLFDesign:
             f"{self.placement_eig_error:.1e} of the poles); max Re eig(A + B K*) = {s['A_BK_max_real_eig']:.4g}.",
             f"- LMI (13) (cvxpy + Clarabel): gamma = {self.gamma:.4g} (largest feasible {self.gamma_max:.4g}), "
             f"zeta1 = {self.zeta1:.4g}, Q_x = Q_zeta = I; certificate max eig Sigma(P) = {self.sigma_max_eig:.3e} < 0, "
-            f"min eig P = {self.P_min_eig:.4g}, cond P = {s['P_cond']:.4g}.",
+            f"min eig P = {self.P_min_eig:.4g}, cond P = {s['P_cond']:.4g}; entries between joints "
+            f"(solver noise, at most {self.P_pinched_max_rel:.1e} of P) set to zero, certificate re-checked.",
             f"- Barrier: x+ = {self.x_plus:.4g} (exact ellipsoid-in-box; the lambda_min form of (6) gives "
             f"{self.x_plus_eq6:.4g}), box r_q = {np.round(self.r[:self.n], 4).tolist()} rad, "
             f"r_v = {np.round(self.r[self.n:], 4).tolist()} rad/s.",
@@ -445,7 +518,11 @@ def design(plant, *, rate_hz: float, **options) -> BLFDesign:
 
     Q_x, Q_zeta = np.eye(2 * n), np.eye(n)
     zeta1, eps = opt["zeta1"], opt["lmi_eps"]
-    g_max = gamma_max_lmi(A_K, B, zeta1=zeta1, Q_x=Q_x, Q_zeta=Q_zeta, eps=eps)
+    # one chain of (10) under K*: every joint's is the same (module docstring, structure of P)
+    a_chain = np.array([[0.0, 1.0], [kq[0], kv[0]]])
+    d_chain = np.array([[0.0], [1.0]])
+    one = {"zeta1": zeta1, "Q_x": np.eye(2), "Q_zeta": np.eye(1), "eps": eps}
+    g_max = gamma_max_lmi(a_chain, d_chain, **one)
     if opt["gamma"] is None:
         if g_max <= 0:
             raise DesignError(f"blf: LMI (13) is infeasible even for gamma = 0 with zeta1 = {zeta1}; "
@@ -457,11 +534,17 @@ def design(plant, *, rate_hz: float, **options) -> BLFDesign:
     v_bound = float(np.min(plant.v_max)) if opt["velocity_error_bound"] is None else opt["velocity_error_bound"]
     half = 0.5 * (np.asarray(plant.q_max, float) - np.asarray(plant.q_min, float))
     r = np.concatenate([opt["range_fraction"] * half, np.full(n, v_bound)])
-    res = _solve_lmi13(A_K, B, gamma=gamma, zeta1=zeta1, Q_x=Q_x, Q_zeta=Q_zeta, eps=eps, box=r)
-    P = res.values["P"]
+    dense = _solve_lmi13(A_K, B, gamma=gamma, zeta1=zeta1, Q_x=Q_x, Q_zeta=Q_zeta, eps=eps, box=r).values["P"]
+    joint = np.arange(2 * n) % n
+    between = joint[:, None] != joint[None, :]
+    P = np.where(between, 0.0, dense)
+    pinched_rel = float(np.max(np.abs(dense[between]), initial=0.0) / np.max(np.abs(dense)))
     S = sigma_matrix(P, A_K, gamma, zeta1, Q_x, Q_zeta, B)
     s_max = float(np.max(np.linalg.eigvalsh(0.5 * (S + S.T))))
     p_min = float(np.min(np.linalg.eigvalsh(P)))
+    if not (s_max < 0.0 and p_min > 0.0):  # cannot happen by the pinching argument; checked, not assumed
+        raise DesignError(f"blf: the pinched P fails LMI (13) (max eig Sigma {s_max:.3g}, min eig P {p_min:.3g}); "
+                          "lower gamma_fraction or raise lmi_eps")
 
     x_plus, x_plus_eq6 = x_plus_from_ranges(P, r)
 
@@ -481,7 +564,8 @@ def design(plant, *, rate_hz: float, **options) -> BLFDesign:
     return BLFDesign(
         plant=plant, period=1.0 / rate_hz, poles=poles, kq_star=kq, kv_star=kv,
         K_star=K, A=A, B=B, placement_eig_error=placed.eig_error, gamma=gamma, gamma_max=g_max,
-        zeta0=opt["zeta0"], zeta1=zeta1, Q_x=Q_x, Q_zeta=Q_zeta, P=P, sigma_max_eig=s_max,
+        zeta0=opt["zeta0"], zeta1=zeta1, Q_x=Q_x, Q_zeta=Q_zeta, P=P, P_pinched_max_rel=pinched_rel,
+        sigma_max_eig=s_max,
         P_min_eig=p_min, r=r, x_plus=x_plus, x_plus_eq6=x_plus_eq6, p=p, lam=lam, varrho=varrho,
         c1=c1, c2=c2, c1_printed=c1_printed, c2_printed=c2_printed, k0=k0,
         z_clip=opt["barrier_clip"] * math.pi / 2.0, u_min=-tau, u_max=tau, options=opt)

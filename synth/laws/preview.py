@@ -104,8 +104,7 @@ class PreviewDesign:
             f"- G_I = {g.G_I:.6g}, G_X = [{', '.join(f'{v:.6g}' for v in g.G_X)}]",
             f"- G_d(1..3) = [{', '.join(f'{v:.6g}' for v in g.G_d[:3])}], G_d(NL) = {g.G_d[-1]:.3g}, "
             f"sum G_d = {g.G_d.sum():.6g}",
-            f"- DARE relative residual: SciPy {c['dare_residual_scipy']:.2e}, "
-            f"python-control {c['dare_residual_control']:.2e}, doubling {c['dare_residual_doubling']:.2e}; "
+            f"- DARE relative residual: SciPy {c['dare_residual_scipy']:.2e}, doubling {c['dare_residual_doubling']:.2e}; "
             f"|K_scipy - K_doubling| / |K| = {c['dare_rel_diff_doubling']:.2e}",
             f"- closed-loop spectral radius of the augmented system: {c['spectral_radius']:.6f}",
             "",

@@ -6,16 +6,17 @@ in the toolchain (the preview controller of seed 001 eq. (9) first).
 
 :func:`solve` is the one entry point. It checks that the pair is
 stabilizable and the weighted pair detectable (PBH), solves the DARE with
-SciPy's generalized-Schur method, cross-checks the answer against
-python-control's ``dare`` and against an independent structure-preserving
-doubling iteration with Newton-Hewer refinement (:func:`doubling`), and
-re-checks the relative residual (:func:`residual`) of the answer it
-returns. Unreliable solutions (residual or disagreement above ``rtol``)
-raise :class:`synth.errors.DesignError`, naming the problem and the fix.
+SciPy's generalized-Schur method, cross-checks the answer against an
+independent structure-preserving doubling iteration with Newton-Hewer
+refinement (:func:`doubling`), and re-checks the relative residual
+(:func:`residual`) of the answer it returns. Unreliable solutions (residual
+or disagreement above ``rtol``) raise :class:`synth.errors.DesignError`,
+naming the problem and the fix.
 
 Note on independence: python-control's ``dare`` without slycot calls the
-same SciPy routine (so agreement with it only guards the call itself);
-the doubling iteration shares no code with either.
+same SciPy routine, so a cross-check against it at design time would only
+guard the call itself (and cost a second of import per process); the tests
+compare with it instead. The doubling iteration shares no code with SciPy.
 """
 
 from __future__ import annotations
@@ -126,9 +127,9 @@ class DareSolution:
         Of ``A - B gain`` (< 1).
     residuals : dict
         Relative residual (:func:`residual`) of each solver's K:
-        ``"scipy"``, ``"control"``, ``"doubling"``.
+        ``"scipy"``, ``"doubling"``.
     rel_diff : dict
-        ``||K_solver - K|| / ||K||`` for ``"control"`` and ``"doubling"``.
+        ``||K_solver - K|| / ||K||`` for ``"doubling"``.
     rtol : float
         The accepted residual / disagreement.
     """
@@ -178,8 +179,6 @@ def solve(A, B, Q, R, *, rtol: float = DEFAULT_RTOL, what: str = "DARE",
         Not stabilizable / detectable (names the mode), a solver fails, or
         the residual or disagreement exceeds ``rtol``.
     """
-    import control
-
     A = np.atleast_2d(np.asarray(A, float))
     B = np.asarray(B, float).reshape(A.shape[0], -1)
     Q = np.atleast_2d(np.asarray(Q, float))
@@ -190,23 +189,20 @@ def solve(A, B, Q, R, *, rtol: float = DEFAULT_RTOL, what: str = "DARE",
     check_detectable(A, psd_sqrt(Q), what=f"the weighted pair (Q^(1/2), A) of the {what}")
     try:
         K = scipy.linalg.solve_discrete_are(A, B, Q, R)
-        Kc, _, _ = control.dare(A, B, Q, R)
         Kd = doubling(A, B, Q, R)
-    except (np.linalg.LinAlgError, ValueError, RuntimeError, control.ControlArgument) as exc:
+    except (np.linalg.LinAlgError, ValueError, RuntimeError) as exc:
         raise DesignError(f"{what}: the Riccati solver failed ({exc}); {fix}") from exc
     K = 0.5 * (K + K.T)
     nK = max(np.linalg.norm(K), _TINY)
-    residuals = {"scipy": residual(A, B, Q, R, K), "control": residual(A, B, Q, R, Kc),
-                 "doubling": residual(A, B, Q, R, Kd)}
-    rel_diff = {"control": float(np.linalg.norm(K - np.asarray(Kc)) / nK),
-                "doubling": float(np.linalg.norm(K - Kd) / nK)}
+    residuals = {"scipy": residual(A, B, Q, R, K), "doubling": residual(A, B, Q, R, Kd)}
+    rel_diff = {"doubling": float(np.linalg.norm(K - Kd) / nK)}
     gain = np.linalg.solve(R + B.T @ K @ B, B.T @ K @ A)
     rho = float(np.max(np.abs(np.linalg.eigvals(A - B @ gain))))
     sol = DareSolution(K=K, gain=gain, spectral_radius=rho, residuals=residuals, rel_diff=rel_diff, rtol=rtol)
     if not np.isfinite(sol.worst) or sol.worst > rtol:
         raise DesignError(
             f"{what} is not solved reliably: relative residual {residuals['scipy']:.1e}, SciPy vs doubling "
-            f"{rel_diff['doubling']:.1e}, SciPy vs python-control {rel_diff['control']:.1e} > rtol = {rtol:g}; "
+            f"{rel_diff['doubling']:.1e} > rtol = {rtol:g}; "
             f"{fix}, or raise the tolerance knowingly")
     if not rho < 1.0:
         raise DesignError(f"{what}: the Riccati gain does not stabilize (spectral radius {rho:.6f}); {fix}")
