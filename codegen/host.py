@@ -188,6 +188,14 @@ class HostController:
                             self._u.ctypes.data_as(_F32P) if u else None)
         return (self._u.astype(np.float64) if u else None), int(status)
 
+    def c_entry(self) -> tuple[int, int]:
+        """Addresses of ``<prefix>_step`` and of this controller's state struct.
+
+        For a loop written in C that calls the step itself
+        (``verify.compiled_loop``); the state stays owned by this object.
+        """
+        return ctypes.cast(self._step, ctypes.c_void_p).value, ctypes.addressof(self._state)
+
     def set_z(self, z):
         """Overwrite the internal state z (z is the struct's first member).
 

@@ -190,12 +190,12 @@ def test_checks_pass_on_the_blf_run(scenario, runs, metrics, blf_parts):
     b = metrics["barrier"]["numpy"]
     assert b["samples_outside"] == 0 and b["samples_clipped"] == 0 and b["adaptive_gain_finite"]
     assert 0 < b["margin_min"] < 1
-    # K(t) replayed along the numpy run is the controller's own state
+    # K(t) is the state the numpy run recorded, and a replay of numpy_step along the run gives it too
     _, law = blf_parts
-    ctl = NumpyController(law)
-    simulate(scenario, ctl, n_steps=200)
-    first = dataclasses.replace(runs["numpy"], y=runs["numpy"].y[:200], r=runs["numpy"].r[:200])
-    assert np.array_equal(seed003.adaptive_gain(law, first)[-1], ctl.z)
+    run = runs["numpy"]
+    assert np.array_equal(seed003.adaptive_gain(law, run), run.z)
+    replayed = seed003.adaptive_gain(law, dataclasses.replace(run, z=None, y=run.y[:200], r=run.r[:200]))
+    assert np.array_equal(replayed, run.z[:201])
 
 
 def test_pid_design_gets_only_the_joint_range_check(plant, pid_parts, blf_parts, reference, runs, compared):

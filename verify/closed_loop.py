@@ -139,7 +139,9 @@ class Trajectory:
     one after the run); y : (N, nx_law) what the controller saw;
     r : (N, nr) its reference input; u : (N, nu) its output;
     status : (N,) status flags; desired, output : (N, ny) the tracked
-    signal and the plant's output at each sample.
+    signal and the plant's output at each sample; disturbance : (N, nd);
+    z : (N+1, nz) the controller's internal state (z[k] before sample k,
+    the last one after the run), or None for a controller without one.
     """
 
     t: np.ndarray
@@ -152,6 +154,7 @@ class Trajectory:
     output: np.ndarray
     disturbance: np.ndarray
     period: float
+    z: np.ndarray | None = None
 
     @property
     def error(self) -> np.ndarray:
@@ -159,21 +162,51 @@ class Trajectory:
         return self.desired - self.output
 
 
-def simulate(scenario, controller, *, n_steps: int | None = None) -> Trajectory:
+def simulate(scenario, controller, *, n_steps: int | None = None, loop: str = "auto") -> Trajectory:
     """Run ``controller`` against the scenario's plant simulator.
 
     Parameters
     ----------
     scenario : verify.scenarios.Scenario
     controller : object with ``reset()`` and ``step(x, r) -> (u, status)``
+        (and optionally a ``z`` property, recorded each sample).
     n_steps : int, optional
         Number of samples (default: the scenario's duration).
+    loop : {"auto", "python", "compiled"}
+        ``"compiled"`` runs plant and generated-C step in one C loop
+        (:mod:`verify.compiled_loop`; a host C controller against a robot
+        plant only), ``"python"`` the loop below, ``"auto"`` the compiled
+        one wherever it applies. Both give the same run.
     """
+    from . import compiled_loop
+
+    if loop not in ("auto", "python", "compiled"):
+        raise ValueError(f"loop must be 'auto', 'python' or 'compiled', got {loop!r}")
     sim = scenario.simulator
     N = scenario.n_steps() if n_steps is None else int(n_steps)
+    t = np.arange(N) * sim.period
+    if loop == "compiled" and not compiled_loop.applies(scenario, controller):
+        raise ValueError(f"the compiled loop runs a generated-C HostController against a RobotSimulator, "
+                         f"not {type(controller).__name__} against {type(sim).__name__}")
+    if loop != "python" and compiled_loop.applies(scenario, controller):
+        run = compiled_loop.run(scenario, controller, N)
+    else:
+        run = _python_loop(scenario, controller, N)
+    x = run["x"]
+    return Trajectory(
+        t=t, x=x, y=run["y"], r=run["r"], u=run["u"], status=run["status"],
+        desired=np.array([np.asarray(scenario.desired(tk), dtype=float) for tk in t]).reshape(N, -1),
+        output=np.array([np.asarray(scenario.output(xk), dtype=float) for xk in x[:N]]).reshape(N, -1),
+        disturbance=sim.disturbance_samples(t), period=sim.period, z=run["z"])
+
+
+def _python_loop(scenario, controller, N: int) -> dict:
+    sim = scenario.simulator
     controller.reset()
     x = np.asarray(scenario.x0, dtype=float).copy()
-    xs, ys, rs, us, st, ds, outs, dists = [x], [], [], [], [], [], [], []
+    has_z = hasattr(controller, "z")
+    xs, ys, rs, us, st = [x], [], [], [], []
+    zs = [np.array(controller.z, dtype=float)] if has_z else None
     for k in range(N):
         t = k * sim.period
         y = sim.measure(x)
@@ -183,18 +216,17 @@ def simulate(scenario, controller, *, n_steps: int | None = None) -> Trajectory:
         rs.append(r)
         us.append(np.asarray(u, dtype=float))
         st.append(status)
-        ds.append(np.asarray(scenario.desired(t), dtype=float))
-        outs.append(np.asarray(scenario.output(x), dtype=float))
-        dists.append(sim.disturbance(t))
+        if has_z:
+            zs.append(np.array(controller.z, dtype=float))
         x = sim.step(x, u, t)
         if not np.all(np.isfinite(x)):
             raise FloatingPointError(f"plant state became non-finite at t = {t + sim.period:.4f} s; "
                                      "the closed loop is unstable or the integrator step too large")
         xs.append(x)
-    return Trajectory(
-        t=np.arange(N) * sim.period, x=np.array(xs), y=np.array(ys), r=np.array(rs), u=np.array(us),
-        status=np.array(st, dtype=int), desired=np.array(ds), output=np.array(outs),
-        disturbance=np.array(dists), period=sim.period)
+    n_y = len(sim.measure(np.asarray(scenario.x0, dtype=float)))
+    return {"x": np.array(xs), "y": np.array(ys).reshape(N, n_y), "r": np.array(rs).reshape(N, -1),
+            "u": np.array(us).reshape(N, -1), "status": np.array(st, dtype=int),
+            "z": np.array(zs) if has_z else None}
 
 
 def per_step_comparison(law, traj: Trajectory, law_step_c, *, max_samples: int | None = None):

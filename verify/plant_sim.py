@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import subprocess
 import tempfile
 from pathlib import Path
 
@@ -27,27 +28,39 @@ def _rk4(f, x, u, t, h):
     return x + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
 
 
-def _compile(fun: ca.Function, cache_dir: Path) -> ca.Function:
-    """Generate C for ``fun``, build it with gcc -O2 and load it back.
+def compile_c(fun: ca.Function, cache_dir: Path, *, extra_source: str = "", tag: str = "") -> Path:
+    """Generate C for ``fun`` (plus ``extra_source`` appended), build a shared library with gcc -O2.
 
-    The library is cached by a digest of the function's serialization, so
-    repeated runs with the same plant do not recompile.
+    The library is cached by a digest of the function's serialization and
+    the extra source, so repeated runs with the same plant do not
+    recompile. Returns the library's path.
     """
-    digest = hashlib.sha256(fun.serialize().encode()).hexdigest()[:16]
+    digest = hashlib.sha256((fun.serialize() + extra_source).encode()).hexdigest()[:16]
+    cache_dir = Path(cache_dir)
     cache_dir.mkdir(parents=True, exist_ok=True)
-    lib = cache_dir / f"{fun.name()}_{digest}.so"
+    lib = cache_dir / f"{fun.name()}{'_' + tag if tag else ''}_{digest}.so"
     if not lib.exists():
         with tempfile.TemporaryDirectory(dir=cache_dir) as tmp:
             src = Path(tmp) / f"{fun.name()}.c"
             cg = ca.CodeGenerator(src.name, {"with_header": False})
             cg.add(fun)
             cg.generate(str(Path(tmp)) + os.sep)
+            if extra_source:
+                with open(src, "a", encoding="utf-8") as fh:
+                    fh.write(extra_source)
             tmp_lib = Path(tmp) / lib.name
-            rc = os.system(f"gcc -O2 -fPIC -shared -o '{tmp_lib}' '{src}' -lm")
-            if rc != 0:
-                raise RuntimeError(f"could not compile the plant integrator {src} with gcc (exit {rc})")
+            proc = subprocess.run(["gcc", "-O2", "-fPIC", "-shared", "-o", str(tmp_lib), str(src), "-lm"],
+                                  capture_output=True, text=True)
+            if proc.returncode != 0:
+                raise RuntimeError(f"could not compile {src} with gcc (exit {proc.returncode}): "
+                                   f"{proc.stderr.strip()[-2000:]}")
             os.replace(tmp_lib, lib)
-    return ca.external(fun.name(), str(lib))
+    return lib
+
+
+def _compile(fun: ca.Function, cache_dir: Path) -> ca.Function:
+    """``fun`` compiled to C by :func:`compile_c` and loaded back as a CasADi external."""
+    return ca.external(fun.name(), str(compile_c(fun, cache_dir)))
 
 
 class RobotSimulator:
@@ -101,10 +114,16 @@ class RobotSimulator:
         out = acc(ca.vertcat(X0, T0), ca.repmat(U, 1, self.substeps))
         period_fun = ca.Function(f"{plant.name}_rk4_period", [X0, U, T0], [out[:2 * n, -1]],
                                  ["x", "u", "t"], ["x_next"])
+        #: the integrator over one period as a CasADi function (uncompiled), for the compiled loop
+        self.period_function = period_fun
+        #: where compiled integrators are kept
+        self.cache_dir = Path(cache_dir) if cache_dir is not None else Path("build") / ".cache"
         if compiled:
-            cache = Path(cache_dir) if cache_dir is not None else Path("build") / ".cache"
-            period_fun = _compile(period_fun, cache)
+            period_fun = _compile(period_fun, self.cache_dir)
         self._period_fun = period_fun
+        tt = ca.SX.sym("t")
+        self._disturbance_fun = (None if disturbance is None else
+                                 ca.Function("disturbance", [tt], [ca.vec(disturbance(tt))]))
 
     def step(self, x, u, t):
         """State after one controller period from ``x`` with ``u`` held."""
@@ -116,9 +135,14 @@ class RobotSimulator:
 
     def disturbance(self, t):
         """The disturbance torque at time t, numpy (zeros when there is none)."""
-        if self._disturbance is None:
-            return np.zeros(self.plant.nq)
-        return np.array(ca.DM(self._disturbance(ca.DM(t))), dtype=float).reshape(-1)
+        return self.disturbance_samples(np.array([float(t)]))[0]
+
+    def disturbance_samples(self, t) -> np.ndarray:
+        """The disturbance torque at each time of ``t`` (one CasADi call), shape (len(t), nq)."""
+        t = np.asarray(t, dtype=float).reshape(-1)
+        if self._disturbance_fun is None or t.size == 0:
+            return np.zeros((t.size, self.plant.nq))
+        return np.array(self._disturbance_fun.map(t.size)(t.reshape(1, -1)), dtype=float).T.reshape(t.size, -1)
 
 
 class LinearSimulator:
@@ -147,3 +171,6 @@ class LinearSimulator:
 
     def disturbance(self, t):
         return np.zeros(0)
+
+    def disturbance_samples(self, t) -> np.ndarray:
+        return np.zeros((np.asarray(t).size, 0))

@@ -80,3 +80,10 @@ STATE_ABS_F32 = 1e-6
 #: ARM vs host internal state after a step, relative: same IEEE binary32
 #: arithmetic; 4 eps covers a 1-ulp libm difference feeding one update.
 PIL_STATE_REL_F32 = 4 * EPS_F32
+
+#: the compiled closed loop (verify.compiled_loop) vs the Python loop, same
+#: controller and plant: the same operations in the same order (the CasADi
+#: virtual machine and the gcc -O2 build of its generated C, both IEEE
+#: double without contraction on x86-64), so the runs are bit-identical
+#: here; this bound only allows a libm that rounds sin/cos differently.
+COMPILED_LOOP_REL = 1e-12

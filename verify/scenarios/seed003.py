@@ -34,6 +34,7 @@ import numpy as np
 from synth.laws.blf import BLFDesign, barrier_margin, barrier_z
 from synth.options import Option, OptionError, Schema
 
+from ..closed_loop import STATUS_FAULT
 from ..plant_sim import RobotSimulator
 from .base import Check, Scenario
 
@@ -230,13 +231,16 @@ def joint_range_figures(traj, plant) -> dict:
 
 
 def adaptive_gain(law, traj) -> np.ndarray:
-    """K(t) diagonals along a run, replayed with ``law.numpy_step`` on the run's (x, r).
+    """K(t) diagonals along a run: the controller's own state where the run recorded it.
 
-    For the numpy run this is the controller's own state; for the generated
-    C run it is the double-precision K the C's inputs would give. The replay
-    stops at the first non-finite K (the last row is then that K), as the
-    controller stops advancing its state there (FAULT).
+    Otherwise (a run without ``traj.z``, or one that did not start from this
+    law's z0) replayed with ``law.numpy_step`` on
+    the run's (x, r): the double-precision K the controller's inputs would
+    give. The replay stops at the first non-finite K (the last row is then
+    that K), as the controller stops advancing its state there (FAULT).
     """
+    if traj.z is not None and traj.z.shape[1] == law.nz and np.array_equal(traj.z[0], law.z0):
+        return np.asarray(traj.z, float)
     z = np.array(law.z0, float)
     zs = [z]
     for y, r in zip(traj.y, traj.r):
@@ -256,7 +260,8 @@ def barrier_figures(traj, law, design: BLFDesign) -> dict:
     m = barrier_margin(design, delta)
     k = int(np.argmin(m))
     zs = adaptive_gain(law, traj)
-    finite = bool(np.all(np.isfinite(zs)))
+    # a controller holds its last finite K when (12) overflows and flags FAULT
+    finite = bool(np.all(np.isfinite(zs))) and not np.any(traj.status & STATUS_FAULT)
     kstar = np.concatenate([design.kq_star, design.kv_star])
     return {"margin_min": float(m[k]), "margin_min_t": float(k * traj.period),
             "samples_outside": int(np.count_nonzero(~(m > 0))), "samples": int(m.size),

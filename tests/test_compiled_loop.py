@@ -1,0 +1,62 @@
+"""The closed loop in C (verify.compiled_loop) against the Python loop it replaces."""
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import codegen
+from codegen.host import HostController
+from verify import pipeline
+from verify.closed_loop import NumpyController, simulate
+from verify.tolerances import COMPILED_LOOP_REL
+
+DESIGNS_DIR = Path(__file__).resolve().parent.parent / "designs"
+
+#: arm2: no disturbance, 1 kHz; arm3_hinf_block: seed 000's Section 6 disturbance inside the integrator,
+#: 100 Hz; biped6_blf: an internal state z (the adaptive gain) recorded every sample
+CASES = {"arm2_pdff": 0.3, "arm3_hinf_block": 1.0, "biped6_blf": 0.2}
+
+
+@pytest.fixture(scope="module", params=sorted(CASES))
+def built(request, tmp_path_factory):
+    st = pipeline.prepare(DESIGNS_DIR / f"{request.param}.toml", duration=CASES[request.param])
+    art = codegen.emit(st.law, tmp_path_factory.mktemp("c"), prefix=st.cfg["codegen"]["prefix"], target=False)
+    return st, HostController(art)
+
+
+def test_compiled_loop_gives_the_python_loop_run(built):
+    st, ctl = built
+    py = simulate(st.scenario, ctl, loop="python")
+    c = simulate(st.scenario, ctl, loop="compiled")
+    for name in ("x", "y", "r", "u", "z", "desired", "output", "disturbance"):
+        a, b = getattr(py, name), getattr(c, name)
+        assert a.shape == b.shape, name
+        np.testing.assert_allclose(b, a, rtol=COMPILED_LOOP_REL, atol=COMPILED_LOOP_REL * max(1.0, np.abs(a).max(initial=0)),
+                                   err_msg=name)
+    np.testing.assert_array_equal(c.status, py.status)
+    # "auto" takes the compiled loop for this pair; the run starts from z0 again
+    np.testing.assert_array_equal(simulate(st.scenario, ctl).u, c.u)
+    assert np.array_equal(c.z[0], st.law.z0.astype(np.float32).astype(float)) or st.law.nz == 0
+
+
+def test_compiled_loop_refuses_a_python_controller(built):
+    st, _ = built
+    with pytest.raises(ValueError, match="compiled loop runs a generated-C HostController"):
+        simulate(st.scenario, NumpyController(st.law), loop="compiled")
+    with pytest.raises(ValueError, match="loop must be"):
+        simulate(st.scenario, NumpyController(st.law), loop="fast")
+
+
+def test_an_unstable_loop_stops_at_the_same_sample_in_both(tmp_path):
+    st = pipeline.prepare(DESIGNS_DIR / "arm2_pdff.toml", duration=0.05)
+    ctl = HostController(codegen.emit(st.law, tmp_path, prefix="arm2pd", target=False))
+    # huge initial velocities: the state overflows to inf within the first period
+    bad = dataclasses.replace(st.scenario, x0=np.full_like(st.scenario.x0, 1e300))
+    msgs = []
+    for loop in ("python", "compiled"):
+        with pytest.raises(FloatingPointError) as exc:
+            simulate(bad, ctl, loop=loop)
+        msgs.append(str(exc.value))
+    assert msgs[0] == msgs[1] and "non-finite at t = " in msgs[0]
