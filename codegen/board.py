@@ -560,6 +560,8 @@ class HostBoard:
     spec : BoardSpec
     nx, nr : int
         The law's sizes.
+    nz : int
+        The law's internal state size (read back by :attr:`z`).
 
     Notes
     -----
@@ -567,11 +569,11 @@ class HostBoard:
     so each HostBoard has its own static state.
     """
 
-    def __init__(self, host_lib: str, prefix: str, spec: BoardSpec, *, nx: int, nr: int):
+    def __init__(self, host_lib: str, prefix: str, spec: BoardSpec, *, nx: int, nr: int, nz: int = 0):
         from .host import _load_private
 
         self.spec = spec
-        self.nq, self.nx, self.nr = spec.nq, int(nx), int(nr)
+        self.nq, self.nx, self.nr, self.nz = spec.nq, int(nx), int(nr), int(nz)
         self._lib = lib = _load_private(host_lib)
         size = lib[f"{prefix}_board_size"]
         size.restype, size.argtypes = ctypes.c_size_t, []
@@ -615,6 +617,12 @@ class HostBoard:
         q = np.zeros(self.nq, dtype=np.float32)
         status = self._measure(c.ctypes.data, q.ctypes.data)
         return q.astype(np.float64), int(status)
+
+    @property
+    def z(self) -> np.ndarray:
+        """The law's internal state z (float32 values as float64): the board struct starts with the
+        wrapper state, which starts with z."""
+        return np.frombuffer(self._board.raw, dtype=np.float32, count=self.nz).astype(np.float64)
 
     def estimate(self) -> np.ndarray:
         """The x = [q, v_hat] the law got at the latest step (``<p>_board_estimate``)."""

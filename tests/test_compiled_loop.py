@@ -60,3 +60,11 @@ def test_an_unstable_loop_stops_at_the_same_sample_in_both(tmp_path):
             simulate(bad, ctl, loop=loop)
         msgs.append(str(exc.value))
     assert msgs[0] == msgs[1] and "non-finite at t = " in msgs[0]
+
+
+def test_references_at_once_are_the_per_sample_ones(built):
+    st, _ = built
+    sc = st.scenario
+    ts = np.arange(sc.n_steps()) * sc.simulator.period
+    np.testing.assert_array_equal(sc.references(ts), np.array([sc.reference(t) for t in ts]))
+    np.testing.assert_array_equal(sc.desireds(ts), np.array([sc.desired(t) for t in ts]))

@@ -111,6 +111,11 @@ class FirmwareController:
         self._pending = np.zeros(self.spec.nq)
         self.log = {"counts": [], "x_board": [], "tau_cmd": [], "status": []}
 
+    @property
+    def z(self) -> np.ndarray:
+        """The law's internal state inside the board (float32 values as float64)."""
+        return self.board.z
+
     def step(self, x, r):
         """One sample: the applied torque over this period and the board's status."""
         n = self.spec.nq
@@ -195,7 +200,7 @@ def simulate(scenario, controller, *, n_steps: int | None = None, loop: str = "a
     x = run["x"]
     return Trajectory(
         t=t, x=x, y=run["y"], r=run["r"], u=run["u"], status=run["status"],
-        desired=np.array([np.asarray(scenario.desired(tk), dtype=float) for tk in t]).reshape(N, -1),
+        desired=scenario.desireds(t),
         output=np.array([np.asarray(scenario.output(xk), dtype=float) for xk in x[:N]]).reshape(N, -1),
         disturbance=sim.disturbance_samples(t), period=sim.period, z=run["z"])
 
@@ -205,15 +210,15 @@ def _python_loop(scenario, controller, N: int) -> dict:
     controller.reset()
     x = np.asarray(scenario.x0, dtype=float).copy()
     has_z = hasattr(controller, "z")
-    xs, ys, rs, us, st = [x], [], [], [], []
+    xs, ys, us, st = [x], [], [], []
     zs = [np.array(controller.z, dtype=float)] if has_z else None
+    R = scenario.references(np.arange(N) * sim.period)
     for k in range(N):
         t = k * sim.period
         y = sim.measure(x)
-        r = np.asarray(scenario.reference(t), dtype=float)
+        r = R[k]
         u, status = controller.step(y, r)
         ys.append(y)
-        rs.append(r)
         us.append(np.asarray(u, dtype=float))
         st.append(status)
         if has_z:
@@ -224,7 +229,7 @@ def _python_loop(scenario, controller, N: int) -> dict:
                                      "the closed loop is unstable or the integrator step too large")
         xs.append(x)
     n_y = len(sim.measure(np.asarray(scenario.x0, dtype=float)))
-    return {"x": np.array(xs), "y": np.array(ys).reshape(N, n_y), "r": np.array(rs).reshape(N, -1),
+    return {"x": np.array(xs), "y": np.array(ys).reshape(N, n_y), "r": R,
             "u": np.array(us).reshape(N, -1), "status": np.array(st, dtype=int),
             "z": np.array(zs) if has_z else None}
 

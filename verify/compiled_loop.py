@@ -114,7 +114,9 @@ def run(scenario, controller: HostController, n_steps: int) -> dict:
     sim = scenario.simulator
     n = int(n_steps)
     t = np.arange(n) * sim.period
-    R = np.array([np.asarray(scenario.reference(tk), dtype=float) for tk in t]).reshape(n, controller.nr)
+    R = scenario.references(t)
+    if R.shape != (n, controller.nr):
+        raise ValueError(f"the reference gives {R.shape[1]} values a sample, the controller takes {controller.nr}")
     x0 = np.ascontiguousarray(scenario.x0, dtype=float)
     nx, nu, nz = x0.size, controller.nu, controller.nz
     if nx != controller.nx:

@@ -350,7 +350,7 @@ def measured_loop(st: Stages, art, spec, traj_c) -> tuple:
     """
     sc, law = st.scenario, st.law
     mode = st.cfg.get("board", {}).get("measured_loop", "gate")
-    hb = HostBoard(art.host_lib, art.prefix, spec, nx=law.nx, nr=law.nr)
+    hb = HostBoard(art.host_lib, art.prefix, spec, nx=law.nx, nr=law.nr, nz=law.nz)
     ctrl = FirmwareController(hb)
     traj = simulate(sc, ctrl)
     n_run = len(traj.t)

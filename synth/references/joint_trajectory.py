@@ -102,11 +102,16 @@ class JointTrajectory:
         """r(k / rate_hz) over ``[0, duration]`` as a :class:`ReferenceTable` (see :func:`tabulate`)."""
         duration = self.duration if duration is None else float(duration)
         periods = () if self.period is None else (self.period,)
-        return tabulate(self.r, duration, rate_hz, periods=periods, samples=self._r_many)
+        return tabulate(self.r, duration, rate_hz, periods=periods, samples=self.r_many)
 
-    def _r_many(self, ts):
+    def r_many(self, ts) -> np.ndarray:
+        """:meth:`r` at the times ``ts`` at once, shape (len(ts), 3 nq)."""
         Q, V, A = self.samples(ts)
         return np.hstack([Q, V, A])
+
+    def q_many(self, ts) -> np.ndarray:
+        """q_d at the times ``ts`` at once, shape (len(ts), nq)."""
+        return self.samples(ts)[0]
 
     def sup_norms(self, rate_hz: float):
         """sup_t ||v_d|| and sup_t ||a_d|| sampled at ``rate_hz`` over the duration."""

@@ -79,6 +79,11 @@ class Scenario:
     desired : callable
         ``desired(t) -> y_d``: what the plant output should follow (for
         error metrics).
+    reference_many, desired_many : callable or None
+        ``reference_many(ts) -> (len(ts), nr)`` and ``desired_many(ts) ->
+        (len(ts), ny)``: the same values as ``reference`` and ``desired`` at
+        many times at once (a run computes them once, as arrays); None: one
+        call per sample.
     output : callable
         ``output(x) -> y``: the plant output compared with ``desired``.
     output_names : tuple of str
@@ -126,6 +131,22 @@ class Scenario:
     variant_metrics: Callable | None = None
     variants_summary: Callable | None = None
     notes: tuple = field(default_factory=tuple)
+    reference_many: Callable | None = None
+    desired_many: Callable | None = None
+
+    def references(self, ts) -> np.ndarray:
+        """r at the times ``ts``, shape (len(ts), nr)."""
+        ts = np.asarray(ts, dtype=float).reshape(-1)
+        if self.reference_many is not None:
+            return np.asarray(self.reference_many(ts), dtype=float).reshape(ts.size, -1)
+        return np.array([np.asarray(self.reference(t), dtype=float) for t in ts]).reshape(ts.size, -1)
+
+    def desireds(self, ts) -> np.ndarray:
+        """The desired output at the times ``ts``, shape (len(ts), ny)."""
+        ts = np.asarray(ts, dtype=float).reshape(-1)
+        if self.desired_many is not None:
+            return np.asarray(self.desired_many(ts), dtype=float).reshape(ts.size, -1)
+        return np.array([np.asarray(self.desired(t), dtype=float) for t in ts]).reshape(ts.size, -1)
 
     def n_steps(self) -> int:
         """Number of controller samples in the run."""

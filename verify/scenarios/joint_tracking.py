@@ -336,6 +336,7 @@ def make(plant, law, design, *, reference, **options) -> Scenario:
         name=f"joint tracking: {plant.name}, reference {reference.name!r}", duration=float(duration),
         x0=start_state(reference, plant, offset), reference=reference.r, simulator=sim,
         desired=lambda t: reference.sample(t)[0], output=lambda x: x[:n],
+        reference_many=reference.r_many, desired_many=reference.q_many,
         output_names=tuple(f"{j} (rad)" for j in plant.joint_names), disturbance=sim.disturbance,
         extra_metrics=lambda runs, compared: experiment_metrics(runs, compared, plant, settle),
         extra_plots=lambda runs, compared, out_dir: plot_runs(runs, compared, reference, plant, sim.disturbance,

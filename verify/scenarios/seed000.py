@@ -430,6 +430,7 @@ def section5(plant, law, design, *, reference, duration, substeps, compiled):
         name="seed 000 Section 5: 6-DOF biped tracking joint references under a push",
         duration=duration, x0=np.concatenate([q0, np.zeros(n)]), reference=reference.r, simulator=sim,
         desired=partial(_desired_positions, reference), output=partial(_joint_positions, n),
+        reference_many=reference.r_many, desired_many=reference.q_many,
         output_names=tuple(f"{j} (rad)" for j in plant.joint_names),
         disturbance=partial(_numpy_disturbance, section5_disturbance),
         extra_metrics=partial(section5_metrics, design=design, duration=duration),

@@ -123,6 +123,7 @@ def make(plant, law, design, *, reference, **options) -> Scenario:
         name="circle tracking (seed 002, Sec. IV)", duration=float(duration),
         x0=np.concatenate([q0, np.zeros(n)]), reference=reference.r, simulator=sim,
         desired=lambda t: reference.sample(t)[0], output=lambda x: x[:n],
+        reference_many=reference.r_many, desired_many=reference.q_many,
         output_names=tuple(f"{j} (rad)" for j in plant.joint_names),
         extra_metrics=lambda runs, compared: circle_metrics(runs, compared, dyn, n, tool_frame),
         extra_plots=lambda runs, compared, out_dir: plot_path(runs, compared, reference, dyn, n, tool_frame,

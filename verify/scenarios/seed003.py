@@ -190,6 +190,7 @@ def make(plant, law, design, *, reference, **options) -> Scenario:
     return Scenario(
         name="seed 003 gait tracking (suspended biped)", duration=duration, x0=x0, reference=reference.r,
         simulator=sim, desired=partial(_desired_q, reference), output=partial(_joint_positions, plant.nq),
+        reference_many=reference.r_many, desired_many=reference.q_many,
         output_names=tuple(f"{j} (rad)" for j in plant.joint_names),
         extra_metrics=partial(extra_metrics, **parts),
         extra_plots=partial(extra_plots, **parts),
@@ -239,7 +240,9 @@ def adaptive_gain(law, traj) -> np.ndarray:
     give. The replay stops at the first non-finite K (the last row is then
     that K), as the controller stops advancing its state there (FAULT).
     """
-    if traj.z is not None and traj.z.shape[1] == law.nz and np.array_equal(traj.z[0], law.z0):
+    z0 = np.asarray(law.z0, float)
+    if traj.z is not None and traj.z.shape[1] == law.nz and (
+            np.array_equal(traj.z[0], z0) or np.array_equal(traj.z[0], z0.astype(np.float32))):  # C: float32 z
         return np.asarray(traj.z, float)
     z = np.array(law.z0, float)
     zs = [z]
