@@ -21,11 +21,13 @@ class PinocchioDynamics:
     def __init__(self, plant):
         self.model = plant.pin_model
         self.data = self.model.createData()
+        self._lower = np.tril_indices(self.model.nv, -1)
 
     def M(self, q):
-        """Mass matrix (crba fills the upper triangle; symmetrize)."""
-        M = pin.crba(self.model, self.data, np.asarray(q, dtype=float))
-        return np.triu(M) + np.triu(M, 1).T
+        """Mass matrix (crba fills the upper triangle; mirrored into the lower one)."""
+        M = np.array(pin.crba(self.model, self.data, np.asarray(q, dtype=float)))
+        M[self._lower] = M.T[self._lower]
+        return M
 
     def C(self, q, v):
         """Coriolis matrix (computeCoriolisMatrix)."""

@@ -676,15 +676,17 @@ def _numpy_step(d: BLFDesign):
     B = d.B
     Kstar = d.K_star
 
+    BtP = B.T @ d.P
+    diag_q = (np.arange(n), np.arange(n))          # the diagonal of the K_q block
+    diag_v = (np.arange(n), n + np.arange(n))      # the diagonal of the K_v block
+
     def mat_of(zv):
-        return np.hstack([np.diag(zv[:n]), np.diag(zv[n:])])
+        K = np.zeros((n, 2 * n))
+        K[diag_q], K[diag_v] = zv[:n], zv[n:]
+        return K
 
-    def proj_S(X):
-        return np.hstack([np.diag(np.diag(X[:, :n])), np.diag(np.diag(X[:, n:]))])
-
-    def powered(Kt, s):
-        # K~ (K~'K~)^s on the range of K~'K~: U S^(1+2s) V'
-        U, sv, Vt = np.linalg.svd(Kt, full_matrices=False)
+    def powered(U, sv, Vt, s):
+        # K~ (K~'K~)^s on the range of K~'K~: U S^(1+2s) V' (K~ = U S V')
         with np.errstate(divide="ignore"):
             w = np.where(sv > 0, sv ** (1.0 + 2.0 * s), 0.0)
         return (U * w) @ Vt
@@ -700,12 +702,13 @@ def _numpy_step(d: BLFDesign):
         t = math.tan(zb)
         Gam = t ** (d.p - 1.0) + t ** (d.p + 1.0)
         Kt = K - Kstar
-        data = d.p * math.pi / (2.0 * d.x_plus) * Gam * (B.T @ d.P @ np.outer(delta, delta))
-        Kdot_full = -(d.c1 * powered(Kt, -1.0 / d.p) + d.c2 * powered(Kt, 1.0 / d.p) + data) / (2.0 * d.lam)
-        Kdot = proj_S(Kdot_full)
-        K_next = K + d.period * Kdot
-        z_next = np.concatenate([np.diag(K_next[:, :n]), np.diag(K_next[:, n:])])
-        return u, z_next
+        U, sv, Vt = np.linalg.svd(Kt, full_matrices=False)
+        data = d.p * math.pi / (2.0 * d.x_plus) * Gam * np.outer(BtP @ delta, delta)  # B'P Delta Delta'
+        Kdot_full = -(d.c1 * powered(U, sv, Vt, -1.0 / d.p) + d.c2 * powered(U, sv, Vt, 1.0 / d.p)
+                      + data) / (2.0 * d.lam)
+        # the projection onto S keeps the two blocks' diagonals: z's coordinates of it
+        z_dot = np.concatenate([Kdot_full[diag_q], Kdot_full[diag_v]])
+        return u, z + d.period * z_dot
 
     return numpy_step
 
