@@ -219,3 +219,14 @@ def test_feet_end_side_by_side_and_pelvis_over_them(ref):
     assert ends[-1][0] == pytest.approx(ends[-2][0])
     q_end = ref(ref.plan.t_end + 5.0)[0]
     np.testing.assert_allclose(q_end[:3], q_end[3:], atol=END_POSE_ABS)  # mirror pose: abduction outward on both
+
+
+def test_many_times_at_once_are_the_per_sample_values(ref):
+    # table rows at the sample times, the exact IK with central differences between them
+    ts = np.concatenate([ref.t[::7], [0.013, 3.3333, ref.t[-1] - 0.004]])
+    Q, V, A = ref.many(ts)
+    for k, t in enumerate(ts):
+        q, v, a = ref(t)
+        np.testing.assert_array_equal(Q[k], q)
+        np.testing.assert_array_equal(V[k], v)
+        np.testing.assert_array_equal(A[k], a)

@@ -58,9 +58,43 @@ def compile_c(fun: ca.Function, cache_dir: Path, *, extra_source: str = "", tag:
     return lib
 
 
-def _compile(fun: ca.Function, cache_dir: Path) -> ca.Function:
-    """``fun`` compiled to C by :func:`compile_c` and loaded back as a CasADi external."""
-    return ca.external(fun.name(), str(compile_c(fun, cache_dir)))
+#: a plain C entry point to the generated integrator ``{fn}``: called through ctypes it costs a few
+#: microseconds, where a CasADi external call with its DM conversions costs tens
+_PERIOD_ENTRY = r"""
+int plant_period(const double *x, const double *u, double t, double *x_next)
+{
+    static casadi_real w[{fn}_SZ_W + 1];
+    static casadi_int iw[{fn}_SZ_IW + 1];
+    const casadi_real *arg[{fn}_SZ_ARG + 3];
+    casadi_real *res[{fn}_SZ_RES + 1];
+    arg[0] = x; arg[1] = u; arg[2] = &t; res[0] = x_next;
+    return {fn}(arg, res, iw, w, 0);
+}
+"""
+
+
+def _compiled_period(fun: ca.Function, cache_dir: Path, nx: int):
+    """``(x, u, t) -> x_next`` through the gcc build of ``fun`` (a plain C entry point, ctypes)."""
+    import ctypes
+
+    sz_arg, sz_res, sz_iw, sz_w = fun.sz_arg(), fun.sz_res(), fun.sz_iw(), fun.sz_w()
+    entry = (_PERIOD_ENTRY.replace("{fn}_SZ_ARG", str(sz_arg)).replace("{fn}_SZ_RES", str(sz_res))
+             .replace("{fn}_SZ_IW", str(sz_iw)).replace("{fn}_SZ_W", str(sz_w)).replace("{fn}", fun.name()))
+    lib = ctypes.CDLL(str(compile_c(fun, cache_dir, extra_source=entry, tag="step")))
+    dp = ctypes.POINTER(ctypes.c_double)
+    call = lib.plant_period
+    call.restype = ctypes.c_int
+    call.argtypes = [dp, dp, ctypes.c_double, dp]
+
+    def step(x, u, t):
+        x = np.ascontiguousarray(x, dtype=float)
+        u = np.ascontiguousarray(u, dtype=float)
+        out = np.empty(nx)
+        if call(x.ctypes.data_as(dp), u.ctypes.data_as(dp), float(t), out.ctypes.data_as(dp)):
+            raise RuntimeError(f"the compiled plant integrator {fun.name()} failed at t = {t}")
+        return out
+
+    return step
 
 
 class RobotSimulator:
@@ -118,15 +152,16 @@ class RobotSimulator:
         self.period_function = period_fun
         #: where compiled integrators are kept
         self.cache_dir = Path(cache_dir) if cache_dir is not None else Path("build") / ".cache"
-        if compiled:
-            period_fun = _compile(period_fun, self.cache_dir)
         self._period_fun = period_fun
+        self._compiled_step = _compiled_period(period_fun, self.cache_dir, 2 * n) if compiled else None
         tt = ca.SX.sym("t")
         self._disturbance_fun = (None if disturbance is None else
                                  ca.Function("disturbance", [tt], [ca.vec(disturbance(tt))]))
 
     def step(self, x, u, t):
         """State after one controller period from ``x`` with ``u`` held."""
+        if self._compiled_step is not None:
+            return self._compiled_step(x, u, t)
         return np.array(self._period_fun(x, u, t), dtype=float).reshape(-1)
 
     def measure(self, x):

@@ -479,6 +479,21 @@ class WalkingReference:
         qm, q0, qp = self.q_at(np.stack([t - h, t, t + h]))
         return q0, (qp - qm) / (2 * h), (qp - 2 * q0 + qm) / (h * h)
 
+    def many(self, ts):
+        """``(Q, V, A)`` at many times: table rows where ts are sample times, :meth:`qva_at` elsewhere."""
+        ts = np.asarray(ts, float).reshape(-1)
+        Q, V, A = (np.empty((ts.size, self.q.shape[1])) for _ in range(3))
+        if len(self.t) > 1:
+            i = np.rint((ts - self.t[0]) / (self.t[1] - self.t[0])).astype(int)
+            ok = (i >= 0) & (i < len(self.t))
+            ok[ok] = np.abs(self.t[i[ok]] - ts[ok]) <= GRID_SNAP
+        else:
+            i, ok = np.zeros(ts.size, int), np.zeros(ts.size, bool)
+        Q[ok], V[ok], A[ok] = self.q[i[ok]], self.v[i[ok]], self.a[i[ok]]
+        if not ok.all():
+            Q[~ok], V[~ok], A[~ok] = self.qva_at(ts[~ok])
+        return Q, V, A
+
     def __call__(self, t, h=DIFF_STEP):
         """``(q_d, v_d, a_d)`` at time t (the table row when t is a sample time)."""
         t = float(t)
@@ -604,7 +619,8 @@ def walking(plant, *, rate_hz, duration, **gait_options):
     # the board stores that stretch once (synth.references.joint_trajectory.tabulate)
     o = wr.plan.options
     period = 2.0 * (o["single_support"] + o["double_support"])
-    return JointTrajectory(name="walking", duration=float(duration), sample=wr, notes=notes, period=period)
+    return JointTrajectory(name="walking", duration=float(duration), sample=wr, notes=notes, period=period,
+                           sample_many=wr.many)
 
 
 walking.OPTIONS = OPTIONS
