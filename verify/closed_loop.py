@@ -22,6 +22,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import progress
+
+#: samples between two updates of a progress bar
+PROGRESS_EVERY = 1000
+
 # the wrapper's status flags, one definition (the generated C's)
 from codegen.host import STATUS_FAULT, STATUS_NONFINITE_INPUT, STATUS_OK, STATUS_SATURATED  # noqa: F401
 from codegen.board import STATUS_DRIVERS_OFF, STATUS_SENSOR_FAULT  # noqa: F401
@@ -213,7 +218,10 @@ def _python_loop(scenario, controller, N: int) -> dict:
     xs, ys, us, st = [x], [], [], []
     zs = [np.array(controller.z, dtype=float)] if has_z else None
     R = scenario.references(np.arange(N) * sim.period)
+    shown = progress.bar(N, f"{type(controller).__name__} loop")
     for k in range(N):
+        if k % PROGRESS_EVERY == 0:
+            shown.update(min(PROGRESS_EVERY, N - k))
         t = k * sim.period
         y = sim.measure(x)
         r = R[k]
@@ -228,6 +236,7 @@ def _python_loop(scenario, controller, N: int) -> dict:
             raise FloatingPointError(f"plant state became non-finite at t = {t + sim.period:.4f} s; "
                                      "the closed loop is unstable or the integrator step too large")
         xs.append(x)
+    shown.close()
     n_y = len(sim.measure(np.asarray(scenario.x0, dtype=float)))
     return {"x": np.array(xs), "y": np.array(ys).reshape(N, n_y), "r": R,
             "u": np.array(us).reshape(N, -1), "status": np.array(st, dtype=int),
@@ -260,7 +269,10 @@ def per_step_comparison(law, traj: Trajectory, law_step_c, *, max_samples: int |
     scale = float(np.max(np.maximum(np.abs(law.u_min), np.abs(law.u_max))))
     n = len(traj.t) if max_samples is None else min(max_samples, len(traj.t))
     u_err, z_err = np.zeros(n), np.zeros(n)
+    shown = progress.bar(n, "per-step comparison")
     for k in range(n):
+        if k % PROGRESS_EVERY == 0:
+            shown.update(min(PROGRESS_EVERY, n - k))
         x, r = traj.y[k], traj.r[k]
         u_ref, z_ref = law.numpy_step(x, r, z)
         u_ref = law.saturate(u_ref)
@@ -268,6 +280,7 @@ def per_step_comparison(law, traj: Trajectory, law_step_c, *, max_samples: int |
         u_err[k] = np.max(np.abs(np.asarray(u_c) - np.asarray(u_ref))) if law.nu else 0.0
         z_err[k] = np.max(np.abs(np.asarray(z_c) - np.asarray(z_ref))) if law.nz else 0.0
         z = np.asarray(z_ref, dtype=float)
+    shown.close()
     return {"max_abs_u": float(u_err.max(initial=0.0)), "max_rel_u": float(u_err.max(initial=0.0) / scale),
             "max_abs_z": float(z_err.max(initial=0.0)), "u_scale": scale, "samples": n, "u_err": u_err}
 

@@ -41,7 +41,7 @@ from codegen.host import HostController
 from synth import references
 from synth.options import OptionError
 
-from . import board as board_mod, design_file, golden, tolerances
+from . import board as board_mod, design_file, golden, progress, tolerances
 from .closed_loop import (FirmwareController, NumpyController, host_step_from_state, per_step_comparison,
                           processor_in_the_loop, simulate)
 from .metrics import trajectory_agreement, tracking_metrics
@@ -619,6 +619,13 @@ def _build_one(design: Path, out_root: Path, duration, update_golden: bool = Fal
                           f"per-step max rel |u_C - u_numpy| = {m['per_step']['max_rel_u']:.2e}")
 
 
+def _worker_init(lines) -> None:
+    """Each worker process of the parallel build draws its progress bars on its own terminal line."""
+    with lines.get_lock():
+        progress.set_line(lines.value)
+        lines.value += 1
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="synth-build", description=__doc__.splitlines()[0])
     parser.add_argument("designs", nargs="+", type=Path, help="design TOML files")
@@ -652,7 +659,10 @@ def main(argv=None) -> int:
         from concurrent.futures import ProcessPoolExecutor
 
         # spawn: each worker imports casadi/pinocchio afresh instead of forking their state
-        with ProcessPoolExecutor(max_workers=args.jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
+        ctx = multiprocessing.get_context("spawn")
+        lines = ctx.Value("i", 0)
+        with ProcessPoolExecutor(max_workers=args.jobs, mp_context=ctx, initializer=_worker_init,
+                                 initargs=(lines,)) as pool:
             futures = [pool.submit(_build_one, d, args.out, args.duration, args.update_golden, args.plots)
                        for d in args.designs]
             for f in futures:  # in the order given, whatever order they finish in
