@@ -25,7 +25,7 @@ def test_the_harness_catches_a_broken_wrapper(tmp_path):
     ctl = out / "c" / f"{art.prefix}_controller.c"
     text = ctl.read_text()
     # the clip to the upper limit now overshoots it by 2x (a plausible slip in a hand edit)
-    broken, n = re.subn(rf"= ({art.prefix}_u_max\[i\]);", r"= 2.0f * \1;", text)
+    broken, n = re.subn(rf"\? ({art.prefix}_u_max\[\d+\]) :", r"? 2.0f * \1 :", text)
     assert n >= 1, "the wrapper's clipping line changed; update this mutation"
     ctl.write_text(broken)
     proc = attack.run(attack.build(out), STEPS, seed=7)

@@ -241,8 +241,10 @@ def adaptive_gain(law, traj) -> np.ndarray:
     that K), as the controller stops advancing its state there (FAULT).
     """
     z0 = np.asarray(law.z0, float)
+    with np.errstate(over="ignore"):  # a z0 beyond float32 (a test's overflowing K(0)) is inf there
+        z0_f32 = z0.astype(np.float32)
     if traj.z is not None and traj.z.shape[1] == law.nz and (
-            np.array_equal(traj.z[0], z0) or np.array_equal(traj.z[0], z0.astype(np.float32))):  # C: float32 z
+            np.array_equal(traj.z[0], z0) or np.array_equal(traj.z[0], z0_f32)):  # C: float32 z
         return np.asarray(traj.z, float)
     z = np.array(law.z0, float)
     zs = [z]
