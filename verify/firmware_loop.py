@@ -1,0 +1,324 @@
+"""Firmware in the loop: the complete TM4C1294 image, from its reset vector, closed around the simulated plant.
+
+The ELF that would be flashed runs in :class:`codegen.emulator.Tm4c1294`
+(reset handler, clock setup, board init, the SysTick interrupt and its
+loop step, WFI between steps, the watchdog), on the emulated instruction
+clock. Each control period k:
+
+1. the plant's joint angles q(k T) become potentiometer counts by the
+   board calibration (``BoardSpec.counts``: the same quantization the host
+   :class:`verify.closed_loop.FirmwareController` uses) and are connected
+   to the AIN channels of the board's pin map;
+2. the image runs for one period of the instruction clock: the tick at
+   k T enters the SysTick handler (the PWM writes the previous step's
+   command, ADC0 converts the channels now, ``<p>_fw_step``, the watchdog
+   kick, the overrun check), returns, and sleeps in WFI until the next tick;
+3. the actuator pins are read back (:func:`actuator_torque`): PWM0 compare
+   and load registers of each joint's output -> duty, its direction pin ->
+   sign, its enable pin -> driver on/off, through the actuator constant;
+4. the plant (the scenario's simulator, the integrator the host loop uses)
+   is integrated over the period with that torque held.
+
+The plant starts at the scenario's x0 at the first tick of the loop (the
+boot before it is not simulated: the robot is held at rest with the
+drivers off, which the image guarantees until its first command). The
+ADC samples the angle at the tick (the conversion starts a few us later;
+neglected, as in the host loop). Plant time is the runner's period T; the
+image's ticks come when its own SysTick says: an image whose reload or
+clock is off samples and commands at other instants than the plant's
+periods, and its run drifts from the host run (the inputs it reads are
+those of the latest period boundary).
+
+The run is compared with the host closed loop of the same board layer
+(the host build's ``<p>_fw_step`` with the same estimator, quantization
+and one-sample delay) sample by sample; see :data:`FIL_ANGLE_COUNTS`.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from codegen.board import STATUS_DRIVERS_OFF, HostBoard
+from codegen.emulator import EmulatorError, Tm4c1294
+
+from .closed_loop import FirmwareController, Trajectory, simulate
+
+__all__ = ["FIL_ANGLE_COUNTS", "FIL_TORQUE_COUNTS", "FirmwareLoopRun", "actuator_torque", "host_run", "pin_duty",
+           "run"]
+
+#: The FIL run and the host run are the same C (the board layer and the law) built for two
+#: processors: they differ only where newlib's and glibc's sinf/cosf differ (~1 ulp, see the
+#: PIL check), which can move a duty across a PWM count boundary now and then. The board sees
+#: the plant only through its potentiometers: a difference of joint angle below half an ADC
+#: count (of the finest-calibrated joint) is below what the firmware can resolve, and a wrong
+#: image (a reload or a calibration a few per cent off) moves the angles by many counts (ours).
+FIL_ANGLE_COUNTS = 0.5
+#: The applied torques may differ by the PWM counts such a 1-ulp rounding moves a duty, plus
+#: the count those propagate through the velocity estimate when an angle crosses an ADC code
+#: boundary differently (ours); reported against it, gated through the angles above.
+FIL_TORQUE_COUNTS = 2.0
+
+
+@dataclass(frozen=True, eq=False)
+class FirmwareLoopRun:
+    """A firmware-in-the-loop run.
+
+    Attributes
+    ----------
+    metrics : dict
+        See :func:`run`.
+    trajectory : verify.closed_loop.Trajectory or None
+        The FIL run (u = torque decoded from the pins, status = the image's
+        ``<p>_last_status`` after each period); None when the image did not
+        start its loop.
+    host : verify.closed_loop.Trajectory
+        The host closed loop it was compared with.
+    """
+
+    metrics: dict
+    trajectory: Trajectory | None
+    host: Trajectory
+
+
+def actuator_torque(emu: Tm4c1294, spec) -> tuple[np.ndarray, dict]:
+    """The joint torques the drivers make from the pins as the image left them.
+
+    Per joint: duty from PWM0 (:meth:`Tm4c1294.pwm_duty` of its output on
+    its pin), direction from its direction pin (a driven output; high =
+    negative torque), the driver on when its enable pin is a driven output
+    at high level; torque = ``spec.torque(duty, dir)`` on the enabled joints, 0
+    elsewhere.
+
+    Returns
+    -------
+    (numpy.ndarray, dict)
+        Torque (nq,) and ``{"duty", "dir", "enabled", "undriven_dir"}``
+        (the last: enabled joints whose direction pin is not an output).
+    """
+    n = spec.nq
+    duty, direction, enabled = np.zeros(n), np.zeros(n, dtype=int), np.zeros(n, dtype=bool)
+    undriven = []
+    for j in range(n):
+        on_driven, on = emu.pin(spec.enable_pins[j])
+        enabled[j] = on_driven and on
+        d_driven, d = emu.pin(spec.dir_pins[j])
+        direction[j] = int(d)
+        if enabled[j] and not d_driven:
+            undriven.append(j)
+        duty[j] = emu.pwm_duty(spec.pwm_outputs[j], spec.pwm_pins[j])
+    tau = np.where(enabled, spec.torque(duty, direction), 0.0)
+    return tau, {"duty": duty, "dir": direction, "enabled": enabled, "undriven_dir": undriven}
+
+
+def pin_duty(spec, duty) -> np.ndarray:
+    """The duty a PWM pin carries for a commanded duty: the I/O layer's rule (``<p>_duty_counts``).
+
+    n = (uint32)(d * (LOAD + 1) + 0.5) in float32, at most LOAD (the compare
+    register holds n - 1 and the generator's high time is CMP + 1 counts);
+    d <= 0 or NaN: the output off. The high time is n of LOAD + 1 counts, so
+    a full duty gives LOAD / (LOAD + 1), not 1.
+    """
+    d = np.minimum(np.asarray(duty, dtype=np.float32), np.float32(1.0))
+    n = np.floor(d * np.float32(spec.pwm_load + 1) + np.float32(0.5)).astype(np.float64)
+    n = np.where(d > 0, np.minimum(n, spec.pwm_load), 0.0)
+    return n / (spec.pwm_load + 1)
+
+
+class _PinDutyBoard:
+    """A :class:`codegen.board.HostBoard` whose duty is what the pins carry (:func:`pin_duty`)."""
+
+    def __init__(self, board):
+        self._board = board
+        self.spec = board.spec
+
+    def reset(self):
+        self._board.reset()
+
+    def step(self, counts):
+        duty, direction, status = self._board.step(counts)
+        return pin_duty(self.spec, duty), direction, status
+
+    def estimate(self):
+        return self._board.estimate()
+
+
+def host_run(art, spec, scenario, n_steps=None) -> Trajectory:
+    """The host closed loop the FIL run is compared with.
+
+    :class:`verify.closed_loop.FirmwareController` on the host build's
+    ``<p>_fw_step`` (the same estimator, ADC quantization and one-sample
+    delay), with the duty the PWM pins carry (:func:`pin_duty`): the I/O
+    layer caps the high time at LOAD of LOAD + 1 counts, one count below the
+    full duty the board layer may command.
+    """
+    with open(art.manifest, encoding="utf-8") as fh:
+        man = json.load(fh)
+    hb = HostBoard(art.host_lib, art.prefix, spec, nx=int(man["nx"]), nr=int(man["nr"]))
+    return simulate(scenario, FirmwareController(_PinDutyBoard(hb)), n_steps=n_steps)
+
+
+def run(art, spec, scenario, *, n_steps: int | None = None, host: Trajectory | None = None,
+        emulator=Tm4c1294) -> FirmwareLoopRun:
+    """Run the image ``art.target_elf`` in the loop of ``scenario``'s plant and compare with the host loop.
+
+    Parameters
+    ----------
+    art : codegen.Artifacts
+        A build with a board layer (``target_elf``, ``host_lib``, ``manifest``).
+    spec : codegen.board.BoardSpec
+        The board the image runs on: its calibration turns angles into
+        counts, its pin map says which registers are which joint.
+    scenario : verify.scenarios.Scenario
+        Plant simulator, x0, duration (its reference is not used: the
+        board makes its own r(k)).
+    n_steps : int, optional
+        Control periods (default: the scenario's, or the host run's length).
+    host : verify.closed_loop.Trajectory, optional
+        The host closed loop to compare with; :func:`host_run` of ``art``
+        when not given (a test compares a deliberately wrong image with the
+        host run of the right one).
+    emulator : callable
+        ``emulator(elf) -> Tm4c1294`` (test fixtures substitute a deliberately wrong model or image).
+
+    Returns
+    -------
+    FirmwareLoopRun
+        ``metrics``: ``pass``, ``samples``, ``overruns`` (the image's own
+        ``<p>_overruns``), ``missed_ticks``, ``watchdog_resets``, ``firmware_steps``
+        (``<p>_steps``), ``fw_fault``, ``max_output_diff`` (largest |q_FIL - q_host|,
+        rad), ``tolerance`` (rad), ``worst`` (time, sample, output), ``max_torque_diff``
+        (N m and PWM counts), ``period_share_pct`` (max and mean share of the
+        period from the tick to the handler's return, on the instruction
+        clock), ``cycles_per_step``, ``step_cycles_max_firmware`` (the image's own
+        measurement), ``systick_period_cycles``, ``sysclk_hz``, ``boot``,
+        ``cost_model``, ``emulation_s`` and ``emulation_us_per_step``, ``failures``
+        (why it did not pass).
+    """
+    sim = scenario.simulator
+    if host is None:
+        host = host_run(art, spec, scenario, n_steps)
+    N = len(host.t) if n_steps is None else min(int(n_steps), len(host.t))
+    n, p = spec.nq, art.prefix
+    T = sim.period
+    metrics = {"samples": N, "overruns": None, "watchdog_resets": 0, "failures": []}
+    if not art.target_elf:
+        metrics.update({"pass": False, "failures": ["no target build"]})
+        return FirmwareLoopRun(metrics, None, host)
+    t0 = time.perf_counter()
+    emu = emulator(art.target_elf)
+    boot = emu.boot()
+    metrics["boot"] = {k: boot[k] for k in ("loop_started", "instructions", "sysclk_hz", "systick_reload",
+                                             "violations")}
+    metrics["cost_model"] = {"cycles_per_instruction": emu._clock.cpi, "cycles_per_taken_branch":
+                             emu._clock.branch_cycles, "source": "codegen.budget.cycles, conservative end"}
+    if not boot["loop_started"] or boot["violations"]:
+        metrics.update({"pass": False, "failures": [f"the loop did not start: {boot['violations']}, fw_fault "
+                                                    f"{emu.read_u32(f'{p}_fw_fault'):#010x}"]})
+        return FirmwareLoopRun(metrics, None, host)
+    f_sys = float(emu.sysclk_hz)
+    period_cycles = T * f_sys  # the plant's period on the emulated clock
+    first = emu._systick_enabled_at + round(period_cycles)  # the nominal first tick: plant time 0
+    channels = spec.adc_channels
+    xs, us, st, outs, ds, rs, dists = [np.asarray(scenario.x0, float).copy()], [], [], [], [], [], []
+    error = None
+    x = xs[0]
+    try:
+        emu.run_until(first)
+        for k in range(N):
+            t = k * T
+            counts = spec.counts(sim.measure(x)[:n])
+            emu.analog_inputs = {ch: int(c) for ch, c in zip(channels, counts)}
+            emu.run_until(first + round((k + 1) * period_cycles))
+            tau, _ = actuator_torque(emu, spec)
+            us.append(tau)
+            st.append(emu.read_u32(f"{p}_last_status"))
+            outs.append(np.asarray(scenario.output(x), float))
+            ds.append(np.asarray(scenario.desired(t), float))
+            rs.append(np.asarray(scenario.reference(t), float))
+            dists.append(sim.disturbance(t))
+            x = sim.step(x, tau, t)
+            if not np.all(np.isfinite(x)):
+                raise FloatingPointError(f"plant state became non-finite at t = {t + T:.4g} s")
+            xs.append(x)
+    except (EmulatorError, FloatingPointError) as exc:
+        error = f"{type(exc).__name__}: {exc}"
+        metrics["failures"].append(error)
+    elapsed = time.perf_counter() - t0
+    K = len(us)
+    traj = Trajectory(t=np.arange(K) * T, x=np.array(xs), y=np.array([sim.measure(v) for v in xs[:-1]]),
+                      r=np.array(rs), u=np.array(us).reshape(K, n), status=np.array(st, dtype=int),
+                      desired=np.array(ds), output=np.array(outs), disturbance=np.array(dists), period=T)
+    metrics.update(_figures(emu, spec, art, traj, host, K, N, period_cycles))
+    metrics["emulation_s"] = round(elapsed, 3)
+    metrics["emulation_us_per_step"] = round(1e6 * elapsed / max(K, 1), 1)
+    fails = metrics["failures"]
+    if K < N and error is None:
+        fails.append(f"ran {K} of {N} samples")
+    if metrics["max_output_diff"] > metrics["tolerance"]:
+        w = metrics["worst"]
+        fails.append(f"|q_FIL - q_host| = {metrics['max_output_diff']:.3g} rad at t = {w['t']:.4g} s ({w['output']}) "
+                     f"> {metrics['tolerance']:.3g} rad")
+    if metrics["overruns"]:
+        fails.append(f"{metrics['overruns']} overrun(s) counted by the image")
+    if metrics["watchdog_resets"]:
+        fails.append(f"{metrics['watchdog_resets']} watchdog reset(s)")
+    if metrics["firmware_steps"] != K:
+        fails.append(f"the image ran {metrics['firmware_steps']} loop steps in {K} periods")
+    host_off = bool(np.any(np.asarray(host.status[:K]) & STATUS_DRIVERS_OFF))
+    if bool(metrics["fw_fault"]) != host_off:
+        fails.append(f"fw_fault {metrics['fw_fault']:#010x} while the host loop "
+                     + ("put the drivers off" if host_off else "kept the drivers on"))
+    metrics["pass"] = not fails
+    return FirmwareLoopRun(metrics, traj if K else None, host)
+
+
+def _figures(emu, spec, art, traj, host, K, N, period_cycles) -> dict:
+    """Differences from the host run, counters of the image, the share of the period per step."""
+    n, p = spec.nq, art.prefix
+    q_f = traj.x[:K + 1, :n]
+    q_h = host.x[:K + 1, :n]
+    dq = np.abs(q_f - q_h) if K else np.zeros((1, n))
+    k, j = np.unravel_index(int(np.argmax(dq)), dq.shape)
+    du = np.abs(traj.u[:K] - host.u[:K]) if K else np.zeros((1, n))
+    counts_per_nm = (spec.pwm_load + 1) / np.asarray(spec.actuator_constant)
+    kt, jt = np.unravel_index(int(np.argmax(du)), du.shape)
+    log = [(tick, t_in, t_out) for tick, t_in, t_out in emu.systick_log if t_in is not None]
+    busy = np.array([t_out - t_in for _, t_in, t_out in log]) if log else np.zeros(0)
+    tol = FIL_ANGLE_COUNTS * float(np.min(np.abs(spec.rad_per_count)))
+    status_diff = int(np.count_nonzero(np.asarray(traj.status[:K]) != np.asarray(host.status[:K])))
+    return {
+        "max_output_diff": float(dq.max()), "tolerance": tol,
+        "tolerance_rule": f"{FIL_ANGLE_COUNTS:g} ADC count of the finest-calibrated joint "
+                          f"({float(np.min(np.abs(spec.rad_per_count))):.4g} rad per count)",
+        "max_output_diff_per_joint": dq.max(axis=0).tolist(),
+        "worst": {"t": float(k * traj.period), "sample": int(k), "output": f"q[{spec.joint_names[j]}]",
+                  "fil": float(q_f[k, j]) if K else None, "host": float(q_h[k, j]) if K else None},
+        "max_torque_diff": float(du.max()),
+        "max_torque_diff_pwm_counts": float(du[kt, jt] * counts_per_nm[jt]),
+        "torque_diff_tolerance_pwm_counts": FIL_TORQUE_COUNTS,
+        "torque_samples_differing": int(np.count_nonzero(du.max(axis=1) > 0)),
+        "worst_torque": {"t": float(kt * traj.period), "output": f"tau[{spec.joint_names[jt]}]"},
+        "status_samples_differing": status_diff,
+        "overruns": emu.read_u32(f"{p}_overruns"),
+        "missed_ticks": int(emu.missed_ticks),
+        "watchdog_resets": int(emu.watchdog_resets),
+        "watchdog_kicks": int(emu.watchdog.kicks),
+        "firmware_steps": emu.read_u32(f"{p}_steps"),
+        "firmware_ticks": emu.read_u32(f"{p}_ticks"),
+        "fw_fault": emu.read_u32(f"{p}_fw_fault"),
+        "step_cycles_max_firmware": emu.read_u32(f"{p}_step_cycles_max"),
+        "cycles_per_step": {"max": float(busy.max()) if busy.size else None,
+                            "mean": float(busy.mean()) if busy.size else None},
+        "period_share_pct": {"max": float(100 * busy.max() / period_cycles) if busy.size else None,
+                             "mean": float(100 * busy.mean() / period_cycles) if busy.size else None},
+        "period_cycles": float(period_cycles),
+        "systick_period_cycles": emu.systick_period_cycles,
+        "sysclk_hz": emu.sysclk_hz,
+        "instructions": emu.instructions,
+        "samples_run": int(K),
+        "samples": int(N),
+    }
