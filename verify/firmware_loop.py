@@ -322,3 +322,102 @@ def _figures(emu, spec, art, traj, host, K, N, period_cycles) -> dict:
         "samples_run": int(K),
         "samples": int(N),
     }
+
+
+# ------------------------------------------------------------------------------------------------
+# the pipeline's gate and `make fil`
+
+#: Window of the FIL run in every build (`make synth`): the first 0.5 s, or the whole run when
+#: shorter -- the window of the end-to-end test's builds (tests/test_designs.py, the "short"
+#: goldens), so both runs check the same samples; it holds the start-up transient where the loop
+#: is busiest (saturation, the estimator's first samples) at 1-2 s of emulation per design (ours).
+#: `make fil` runs the whole duration (:func:`main`).
+SYNTH_WINDOW_S = 0.5
+
+
+def gate(st, art, spec, *, window_s: float | None = SYNTH_WINDOW_S, measured: Trajectory | None = None):
+    """The pipeline's firmware-in-the-loop step: ``(metrics, checks, run)``.
+
+    Parameters
+    ----------
+    st : verify.pipeline.Stages
+    art : codegen.Artifacts
+    spec : codegen.board.BoardSpec
+    window_s : float or None
+        Seconds run (None: the scenario's whole duration).
+    measured : verify.closed_loop.Trajectory, optional
+        The pipeline's measured loop (full duty reachable); its difference
+        from the FIL run is reported (not gated).
+
+    Returns
+    -------
+    (dict or str, list of Check, FirmwareLoopRun or None)
+        A "skipped" string and no check without a target build.
+    """
+    from .scenarios import Check
+
+    if not art.target_elf:
+        return "skipped: no target build", [], None
+    sc = st.scenario
+    n = sc.n_steps() if window_s is None else min(sc.n_steps(), int(round(window_s / sc.simulator.period)))
+    res = run(art, spec, sc, n_steps=n)
+    m = dict(res.metrics)
+    m["window_s"] = n * sc.simulator.period
+    if measured is not None and res.trajectory is not None:
+        k = min(len(res.trajectory.x), len(measured.x))
+        dq = np.abs(res.trajectory.x[:k, :spec.nq] - measured.x[:k, :spec.nq])
+        m["difference_from_measured_loop"] = {
+            "max_abs_q_diff": float(dq.max()),
+            "note": "the measured loop's driver model reaches full duty; the pins give at most LOAD / (LOAD + 1)"}
+    share = m.get("period_share_pct", {}).get("max")
+    figures = (f"the image from its reset vector, {m['samples_run'] if 'samples_run' in m else 0} of {n} periods "
+               f"against the plant: max |q_FIL - q_host| = {m.get('max_output_diff', float('nan')):.3g} rad "
+               f"(tolerance {m.get('tolerance', float('nan')):.3g} rad), overruns {m.get('overruns')}, watchdog "
+               f"resets {m.get('watchdog_resets')}, "
+               + (f"step {share:.3g} % of the period (instruction clock)" if share is not None else "no step ran")
+               + ("" if m["pass"] else "; FAILED: " + "; ".join(m["failures"])))
+    return m, [Check("firmware_in_the_loop", bool(m["pass"]), figures)], res
+
+
+def main(argv=None) -> int:
+    """``make fil``: every robot design's image in the loop over its whole duration."""
+    import argparse
+    import sys
+    import tempfile
+    from pathlib import Path
+
+    import codegen
+
+    from . import pipeline
+
+    parser = argparse.ArgumentParser(prog="python -m verify.firmware_loop", description=main.__doc__)
+    parser.add_argument("designs", nargs="+", type=Path)
+    parser.add_argument("--duration", type=float, default=None, help="seconds (default: each design's own)")
+    args = parser.parse_args(argv)
+    failed = []
+    for path in args.designs:
+        st = pipeline.prepare(path)
+        spec, why = pipeline.board_of(st)
+        if spec is None:
+            print(f"== {path}: no board ({why})", flush=True)
+            continue
+        with tempfile.TemporaryDirectory() as tmp:
+            art = codegen.emit(st.law, tmp, prefix=st.cfg["codegen"]["prefix"],
+                               target=st.cfg["codegen"].get("target", True), board=spec)
+            m, checks, _ = gate(st, art, spec, window_s=args.duration)
+        if isinstance(m, str):
+            print(f"== {path}: {m}", flush=True)
+            failed.append(str(path))
+            continue
+        print(f"== {path}: {'pass' if m['pass'] else 'FAIL'}: {checks[0].figures}; "
+              f"{m['emulation_us_per_step']:.0f} us of emulation per period ({m['emulation_s']:.1f} s)", flush=True)
+        if not m["pass"]:
+            failed.append(str(path))
+    if failed:
+        print(f"{len(failed)} design(s) failed firmware in the loop: {', '.join(failed)}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

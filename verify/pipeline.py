@@ -41,11 +41,11 @@ from codegen.host import HostController
 from synth import references
 from synth.options import OptionError
 
-from . import board as board_mod, design_file, golden, tolerances
+from . import board as board_mod, design_file, firmware_loop, golden, tolerances
 from .closed_loop import (FirmwareController, NumpyController, host_step_from_state, per_step_comparison,
                           processor_in_the_loop, simulate)
 from .metrics import trajectory_agreement, tracking_metrics
-from .report import plot_measured_loop, plot_tracking, write_report
+from .report import plot_firmware_loop, plot_measured_loop, plot_tracking, write_report
 from .scenarios import Check, Compared, scenario_module
 
 
@@ -518,6 +518,10 @@ def build(design_path, out_root="build", *, duration: float | None = None, updat
             measured, traj_m = {"applies": False, "reason": no_board}, None
         budget, budget_checks = firmware_budget(art, spec, traj_c, traj_m)
         checks += budget_checks
+        # firmware in the loop: the whole image against the plant (verify.firmware_loop)
+        fil, fil_checks, fil_run = (firmware_loop.gate(st, art, spec, measured=traj_m) if spec is not None
+                                    else ({"applies": False, "reason": no_board}, [], None))
+        checks += fil_checks
         rows = variant_rows(st, duration=duration)
         vsummary, vlines = (scenario.variants_summary(rows) if (rows and scenario.variants_summary) else ({}, []))
         manifest = json.loads(Path(art.manifest).read_text())
@@ -540,6 +544,7 @@ def build(design_path, out_root="build", *, duration: float | None = None, updat
             "scenario": scen_metrics,
             "measured_loop": measured,
             "budget": budget,
+            "firmware_in_the_loop": fil,
             "variants": rows,
             "variants_summary": vsummary,
             "codegen": {"prefix": art.prefix, "digest": art.digest,
@@ -569,6 +574,9 @@ def build(design_path, out_root="build", *, duration: float | None = None, updat
         if with_plots and traj_m is not None:
             plots += plot_measured_loop({"ideal state (generated C)": traj_c, "measured loop (fw_step)": traj_m},
                                         tmp, output_names=scenario.output_names, u_names=law.u_names,
+                                        u_max=law.u_max, title=name)
+        if with_plots and fil_run is not None and fil_run.trajectory is not None:
+            plots += plot_firmware_loop(fil_run, tmp, output_names=scenario.output_names, u_names=law.u_names,
                                         u_max=law.u_max, title=name)
         (tmp / "metrics.json").write_text(json.dumps(metrics, indent=2, sort_keys=True) + "\n")
         write_report(tmp, name=name, title=cfg.get("title", name), design=design, law=law,

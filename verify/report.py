@@ -135,6 +135,64 @@ def measured_loop_lines(m: dict, ideal: dict) -> list[str]:
     return lines + [""]
 
 
+def plot_firmware_loop(fil_run, out_dir: Path, *, output_names, u_names, u_max, title: str) -> list[str]:
+    """The firmware-in-the-loop run beside the host run it is compared with: outputs and errors, then torques."""
+    trajs = {"host loop (fw_step, host build)": fil_run.host, "firmware in the loop (the image)": fil_run.trajectory}
+    k = len(fil_run.trajectory.t)
+    if len(fil_run.host.t) > k:  # the FIL run stopped early: the host run over the same samples
+        from .closed_loop import Trajectory
+
+        h = fil_run.host
+        trajs["host loop (fw_step, host build)"] = Trajectory(
+            t=h.t[:k], x=h.x[:k + 1], y=h.y[:k], r=h.r[:k], u=h.u[:k], status=h.status[:k], desired=h.desired[:k],
+            output=h.output[:k], disturbance=h.disturbance[:k], period=h.period)
+    _outputs_figure(trajs, out_dir / "firmware_loop.png", output_names=output_names,
+                    title=f"{title}: host loop vs firmware in the loop")
+    _inputs_figure(trajs, out_dir / "firmware_inputs.png", u_names=u_names, u_max=u_max,
+                   title=f"{title}: torque from the pins (FIL) and from the host loop's duty")
+    return ["firmware_loop.png", "firmware_inputs.png"]
+
+
+def firmware_loop_lines(m) -> list[str]:
+    """The firmware-in-the-loop section of report.md from ``metrics["firmware_in_the_loop"]``."""
+    lines = ["### Firmware in the loop (the whole image against the plant, verify.firmware_loop)", ""]
+    if not isinstance(m, dict):
+        return lines + [f"Firmware in the loop: {m}.", ""]
+    if not m.get("pass", False) and "samples_run" not in m:
+        return lines + [f"**FAIL**: {'; '.join(m.get('failures', []))}.", ""]
+    w, share, cyc = m["worst"], m["period_share_pct"], m["cycles_per_step"]
+    cm = m["cost_model"]
+    lines += ["The linked ELF runs from its reset vector in the emulated TM4C1294 (clock setup, board init, "
+              "SysTick interrupt, WFI, watchdog), its ADC inputs the potentiometer counts of the simulated "
+              "angles, its PWM, direction and enable pins read back as the torque over each period; compared "
+              "with the host loop of the same board layer (`fw_step` on the host, the duty the pins carry).", "",
+              "| figure | value |", "|---|---|",
+              f"| result | **{'pass' if m['pass'] else 'FAIL'}** |",
+              f"| periods run | {m['samples_run']} of {m['samples']} ({m.get('window_s', float('nan')):.3g} s) |",
+              f"| largest angle difference FIL - host | {m['max_output_diff']:.3g} rad at t = {w['t']:.4g} s, "
+              f"{w['output']} (tolerance {m['tolerance']:.3g} rad: {m['tolerance_rule']}) |",
+              f"| largest torque difference | {m['max_torque_diff']:.3g} N m = {m['max_torque_diff_pwm_counts']:.3g} "
+              f"PWM counts at t = {m['worst_torque']['t']:.4g} s ({m['worst_torque']['output']}); "
+              f"{m['torque_samples_differing']} samples differ |",
+              f"| share of the period per step (tick to exception return) | max {share['max']:.3g} %, mean "
+              f"{share['mean']:.3g} % ({cyc['max']:.0f} / {cyc['mean']:.0f} cycles of {m['period_cycles']:.0f}) |",
+              f"| the image's own longest step (SysTick count) | {m['step_cycles_max_firmware']} cycles |",
+              f"| overruns (the image's counter) / missed ticks | {m['overruns']} / {m['missed_ticks']} |",
+              f"| watchdog resets / kicks | {m['watchdog_resets']} / {m['watchdog_kicks']} |",
+              f"| loop steps of the image / fault word | {m['firmware_steps']} / {m['fw_fault']:#010x} |",
+              f"| emulation | {m['emulation_s']:.3g} s, {m['emulation_us_per_step']:.0f} us per period |", "",
+              f"Instruction clock: {cm['cycles_per_instruction']:g} cycles per instruction + "
+              f"{cm['cycles_per_taken_branch']:g} per taken branch ({cm['source']}), exception entry and return "
+              "and the ADC conversions added.", ""]
+    if m.get("difference_from_measured_loop"):
+        d = m["difference_from_measured_loop"]
+        lines += [f"Against the measured loop above: max |q_FIL - q_measured| = {d['max_abs_q_diff']:.3g} rad "
+                  f"({d['note']}).", ""]
+    if m["failures"]:
+        lines += ["Failures: " + "; ".join(m["failures"]) + ".", ""]
+    return lines
+
+
 def _fmt_list(values, fmt="{:.3g}"):
     return ", ".join(fmt.format(v) for v in values)
 
@@ -253,6 +311,9 @@ def write_report(out_dir: Path, *, name: str, title: str, design, law, scenario,
                   "estimate from the emulated instruction count.", ""]
     elif b:
         lines += [f"Firmware budget: {b}.", ""]
+    if m.get("firmware_in_the_loop") and m["firmware_in_the_loop"] != {} and \
+            not (isinstance(m["firmware_in_the_loop"], dict) and m["firmware_in_the_loop"].get("applies") is False):
+        lines += firmware_loop_lines(m["firmware_in_the_loop"])
     cg = m["codegen"]
     lines += ["## Generated code", "", f"- Prefix `{cg['prefix']}`, digest `{cg['digest']}`.",
               f"- Target: {cg['target']}."]
