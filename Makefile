@@ -10,7 +10,7 @@ DESIGNS := $(wildcard designs/*.toml)
 # designs built in parallel by `make synth` (one process each)
 JOBS   ?= $(shell nproc 2>/dev/null || echo 1)
 
-.PHONY: all setup cross synth test bench docs golden fuzz misra clean
+.PHONY: all setup cross synth test bench docs golden fuzz misra fil clean
 
 all: synth
 
@@ -43,6 +43,11 @@ setup: $(STAMP) cross
 # installed and makes this target fail
 synth: setup
 	$(PY) -m verify.pipeline --jobs $(JOBS) $(DESIGNS)
+
+# firmware in the loop over each robot design's whole duration: the image from its reset
+# vector in the emulated TM4C1294 against the simulated plant (make synth runs the first 0.5 s)
+fil: setup
+	$(PY) -m verify.firmware_loop $(DESIGNS)
 
 # regenerate the golden figures (designs/golden/*.json) from fresh builds,
 # full length and the end-to-end test's window; review the diff

@@ -140,6 +140,7 @@ typedef struct {
     uint64_t limit;          /* stop after this many instructions (0: none) */
     uint64_t prev_end;       /* address after the previous instruction (0: none yet) */
     uint64_t last_address;   /* the latest instruction counted */
+    uint64_t guard;          /* not stopped at: the instruction a deadline stop left unexecuted (0: none) */
     double cycles;           /* the clock, core cycles */
     double cpi;              /* cycles per instruction */
     double branch_cycles;    /* extra cycles per taken branch */
@@ -169,18 +170,20 @@ void emu_clock_hook(void *uc, uint64_t address, uint32_t size, void *user)
         if (c->limit != 0u && c->instructions > c->limit) {
             c->stop_reason = 1u;
             c->emu_stop(uc);
-        } else if (c->deadline >= 0.0 && c->cycles >= c->deadline) {
+        } else if (c->deadline >= 0.0 && c->cycles >= c->deadline && address != c->guard) {
             c->stop_reason = 2u;
             c->emu_stop(uc);
         }
     }
+    c->guard = 0u;
 }
 """
 
 
 class _Clock(ctypes.Structure):
     _fields_ = [("instructions", ctypes.c_uint64), ("branches", ctypes.c_uint64), ("limit", ctypes.c_uint64),
-                ("prev_end", ctypes.c_uint64), ("last_address", ctypes.c_uint64), ("cycles", ctypes.c_double),
+                ("prev_end", ctypes.c_uint64), ("last_address", ctypes.c_uint64), ("guard", ctypes.c_uint64),
+                ("cycles", ctypes.c_double),
                 ("cpi", ctypes.c_double), ("branch_cycles", ctypes.c_double), ("deadline", ctypes.c_double),
                 ("last_cost", ctypes.c_double), ("last_branch", ctypes.c_uint32), ("stop_reason", ctypes.c_uint32),
                 ("emu_stop", ctypes.c_void_p)]
@@ -498,6 +501,8 @@ class Tm4c1294:
         self.adc_counts = []
         self.adc_stuck = False  # True: a conversion never completes
         self.stop_at_loop_start = True
+        self.deadline_stops = 0  # runs stopped by the clock mid-code (not in WFI)
+        self.deadline_stops_before = 0  # of which before the instruction that reached the deadline
         self._reset_models()
 
     # -- set-up
@@ -936,6 +941,9 @@ class Tm4c1294:
                     clock.instructions -= 1
                     clock.branches -= clock.last_branch
                     clock.prev_end = 0 if clock.last_branch else pc
+                    clock.guard = pc  # and do not stop before it again: it runs first on the resume
+                    self.deadline_stops_before += 1
+                self.deadline_stops += 1
                 continue
             halfword = struct.unpack("<H", bytes(self._mu.mem_read(pc - 2, 2)))[0]
             if halfword == _WFI:

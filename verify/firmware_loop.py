@@ -77,11 +77,15 @@ class FirmwareLoopRun:
         start its loop.
     host : verify.closed_loop.Trajectory
         The host closed loop it was compared with.
+    systick_log : list of (int, float, float)
+        Per SysTick handler run: tick number, the cycle of the tick, the
+        cycle of its exception return (:attr:`codegen.emulator.Tm4c1294.systick_log`).
     """
 
     metrics: dict
     trajectory: Trajectory | None
     host: Trajectory
+    systick_log: list = ()
 
 
 def actuator_torque(emu: Tm4c1294, spec) -> tuple[np.ndarray, dict]:
@@ -218,7 +222,7 @@ def run(art, spec, scenario, *, n_steps: int | None = None, host: Trajectory | N
     if not boot["loop_started"] or boot["violations"]:
         metrics.update({"pass": False, "failures": [f"the loop did not start: {boot['violations']}, fw_fault "
                                                     f"{emu.read_u32(f'{p}_fw_fault'):#010x}"]})
-        return FirmwareLoopRun(metrics, None, host)
+        return FirmwareLoopRun(metrics, None, host, list(emu.systick_log))
     f_sys = float(emu.sysclk_hz)
     period_cycles = T * f_sys  # the plant's period on the emulated clock
     first = emu._systick_enabled_at + round(period_cycles)  # the nominal first tick: plant time 0
@@ -273,7 +277,7 @@ def run(art, spec, scenario, *, n_steps: int | None = None, host: Trajectory | N
         fails.append(f"fw_fault {metrics['fw_fault']:#010x} while the host loop "
                      + ("put the drivers off" if host_off else "kept the drivers on"))
     metrics["pass"] = not fails
-    return FirmwareLoopRun(metrics, traj if K else None, host)
+    return FirmwareLoopRun(metrics, traj if K else None, host, list(emu.systick_log))
 
 
 def _figures(emu, spec, art, traj, host, K, N, period_cycles) -> dict:
