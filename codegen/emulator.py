@@ -494,6 +494,7 @@ class Tm4c1294:
         mu.hook_add(uc.UC_HOOK_INTR, self._on_interrupt)
         self._unmapped = None
         self._interrupt = None
+        self._error = None
         self.watchdog_resets = 0
         self.systick_log = []
         self.missed_ticks = 0
@@ -508,17 +509,28 @@ class Tm4c1294:
     # -- set-up
 
     def _mmio(self, mu, base, block, read, write):
+        # an error is kept and the run stopped (returning a value: unicorn's read callback cannot
+        # raise); the run's caller raises it
         def on_read(mu_, off, size, user):
-            if size != 4:
-                raise EmulatorError(f"{size}-byte read of {base + off:#010x} ({block} + {off:#05x}): the "
-                                    "registers are read as 32-bit words")
-            return read(off)
+            try:
+                if size != 4:
+                    raise EmulatorError(f"{size}-byte read of {base + off:#010x} ({block} + {off:#05x}): the "
+                                        "registers are read as 32-bit words")
+                return read(off)
+            except EmulatorError as exc:
+                self._error = self._error or exc
+                mu_.emu_stop()
+                return 0
 
         def on_write(mu_, off, size, value, user):
-            if size != 4:
-                raise EmulatorError(f"{size}-byte write of {base + off:#010x} ({block} + {off:#05x}): the "
-                                    "registers are written as 32-bit words")
-            write(off, value & 0xFFFFFFFF)
+            try:
+                if size != 4:
+                    raise EmulatorError(f"{size}-byte write of {base + off:#010x} ({block} + {off:#05x}): the "
+                                        "registers are written as 32-bit words")
+                write(off, value & 0xFFFFFFFF)
+            except EmulatorError as exc:
+                self._error = self._error or exc
+                mu_.emu_stop()
 
         mu.mmio_map(base, 0x1000, on_read, None, on_write, None)
         self._blocks = getattr(self, "_blocks", []) + [(base, block, read)]
@@ -808,6 +820,11 @@ class Tm4c1294:
         self._interrupt = (intno, self._pc())
         mu.emu_stop()
 
+    def _raise_kept(self):
+        if self._error is not None:
+            exc, self._error = self._error, None
+            raise exc
+
     def _pc(self):
         return self._mu.reg_read(self._arm.UC_ARM_REG_PC)
 
@@ -839,8 +856,11 @@ class Tm4c1294:
         self._clock.deadline = -1.0
         try:
             self._mu.emu_start(self.reset | 1, 0xFFFFFFFF, count=0)
+            self._raise_kept()
         except self._uc.UcError as exc:
             self.violations.append(f"emulation stopped: {self._emu_error(exc)}")
+        except EmulatorError as exc:
+            self.violations.append(f"emulation stopped: {exc}")
         self._clock.limit = 0
         return dict(loop_started=self.systick_started, instructions=self.instructions,
                     rsclkcfg=self.sysctl.get(0x0B0, 0), memtim0=self.sysctl.get(0x0C0, 0),
@@ -871,6 +891,7 @@ class Tm4c1294:
         self._clock.deadline = -1.0
         try:
             mu.emu_start(addr | 1, _RETURN)
+            self._raise_kept()
         except self._uc.UcError as exc:
             raise self._emu_error(exc) from None
         finally:
@@ -922,6 +943,7 @@ class Tm4c1294:
             pc = self._pc()
             try:
                 self._mu.emu_start(pc | 1, 0xFFFFFFFF)
+                self._raise_kept()
             except self._uc.UcError as exc:
                 raise self._emu_error(exc) from None
             finally:
