@@ -1003,41 +1003,46 @@ class Tm4c1294:
             self.scs[0xD04] &= ~_ICSR_PENDSTSET
             self._exception_entry(_EXC_SYSTICK, getattr(self, "_tick_time", self.cycles))
 
-    _BASIC = (0, 1, 2, 3, 12)  # R0-R3, R12 then LR, PC, xPSR
-
-    def _regs(self):
-        arm = self._arm
-        return [getattr(arm, f"UC_ARM_REG_R{i}") for i in self._BASIC]
+    def _frame_regs(self):
+        """Register ids of the exception frame, in stacking order, and of its FP extension."""
+        if not hasattr(self, "_frame_ids"):
+            arm = self._arm
+            self._frame_ids = [arm.UC_ARM_REG_R0, arm.UC_ARM_REG_R1, arm.UC_ARM_REG_R2, arm.UC_ARM_REG_R3,
+                               arm.UC_ARM_REG_R12, arm.UC_ARM_REG_LR, arm.UC_ARM_REG_PC, arm.UC_ARM_REG_XPSR]
+            self._fp_ids = [getattr(arm, f"UC_ARM_REG_S{i}") for i in range(16)] + [arm.UC_ARM_REG_FPSCR]
+        return self._frame_ids, self._fp_ids
 
     def _exception_entry(self, number, tick_time):
+        """ARMv7-M exception entry (B1.5.6): push the frame on the main stack, LR = EXC_RETURN, IPSR, vector."""
         arm, mu = self._arm, self._mu
+        ids, fp_ids = self._frame_regs()
         self.sleeping = False
-        fpca = bool(mu.reg_read(arm.UC_ARM_REG_CONTROL) & 0x4)
-        sp = mu.reg_read(arm.UC_ARM_REG_SP)
+        control, sp = mu.reg_read_batch([arm.UC_ARM_REG_CONTROL, arm.UC_ARM_REG_SP])
+        fpca = bool(control & 0x4)  # an FP context is active: the extended frame
         words = 26 if fpca else 8
-        frame_sp = (sp - 4 * words) & ~0x7
+        frame_sp = (sp - 4 * words) & ~0x7  # 8-byte aligned (CCR.STKALIGN), the pad flagged in xPSR bit 9
         pad = (sp - 4 * words) != frame_sp
-        xpsr = mu.reg_read(arm.UC_ARM_REG_XPSR) | (1 << 9 if pad else 0)
-        vals = [mu.reg_read(r) for r in self._regs()] + [mu.reg_read(arm.UC_ARM_REG_LR), self._pc() & ~1, xpsr]
+        vals = list(mu.reg_read_batch(ids))
+        vals[6] &= ~1  # the return address
+        vals[7] |= (1 << 9) if pad else 0
+        xpsr = vals[7]
         data = struct.pack("<8I", *[v & 0xFFFFFFFF for v in vals])
         if fpca:
-            fp = [mu.reg_read(getattr(arm, f"UC_ARM_REG_S{i}")) for i in range(16)]
-            data += struct.pack("<16I", *[v & 0xFFFFFFFF for v in fp])
-            data += struct.pack("<2I", mu.reg_read(arm.UC_ARM_REG_FPSCR) & 0xFFFFFFFF, 0)
+            fp = mu.reg_read_batch(fp_ids)
+            data += struct.pack("<18I", *[v & 0xFFFFFFFF for v in fp], 0)
         mu.mem_write(frame_sp, data)
-        to_thread = not self._active
-        exc_return = (0xFFFFFFF9 if to_thread else 0xFFFFFFF1) & ~(0 if not fpca else 0x10)
-        mu.reg_write(arm.UC_ARM_REG_SP, frame_sp)
-        mu.reg_write(arm.UC_ARM_REG_LR, exc_return)
-        mu.reg_write(arm.UC_ARM_REG_XPSR, (xpsr & ~0x1FF & ~(1 << 9)) | number)
+        exc_return = (0xFFFFFFF9 if not self._active else 0xFFFFFFF1) & ~(0x10 if fpca else 0)
         vtor = self.scs.get(0xD08, 0)
         vector = struct.unpack("<I", bytes(mu.mem_read(vtor + 4 * number, 4)))[0]
-        mu.reg_write(arm.UC_ARM_REG_PC, vector & ~1)
+        mu.reg_write_batch([(arm.UC_ARM_REG_SP, frame_sp), (arm.UC_ARM_REG_LR, exc_return),
+                            (arm.UC_ARM_REG_XPSR, (xpsr & ~0x1FF & ~(1 << 9)) | number),
+                            (arm.UC_ARM_REG_PC, vector & ~1)])
         self._active.append((number, exc_return, tick_time))
         self._clock.cycles += EXCEPTION_ENTRY_CYCLES
         self._clock.prev_end = 0  # the vector fetch is not a taken branch of the image
 
     def _exception_return(self, pc):
+        """ARMv7-M exception return (B1.5.8): EXC_RETURN checked, the frame popped from the stack."""
         arm, mu = self._arm, self._mu
         if not self._active:
             raise EmulatorError(f"exception return to {pc:#010x} outside an exception handler")
@@ -1045,23 +1050,18 @@ class Tm4c1294:
         if (pc | 1) != exc_return:
             raise EmulatorError(f"exception {number} returned with EXC_RETURN {pc | 1:#010x}, entered with "
                                 f"{exc_return:#010x}")
+        ids, fp_ids = self._frame_regs()
         sp = mu.reg_read(arm.UC_ARM_REG_SP)
         extended = not exc_return & 0x10
-        vals = struct.unpack("<8I", bytes(mu.mem_read(sp, 32)))
-        for reg, v in zip(self._regs(), vals[:5]):
-            mu.reg_write(reg, v)
-        mu.reg_write(arm.UC_ARM_REG_LR, vals[5])
-        xpsr = vals[7]
-        words = 8
+        words = 26 if extended else 8
+        raw = struct.unpack(f"<{words}I", bytes(mu.mem_read(sp, 4 * words)))
+        xpsr = raw[7]
+        regs = list(zip(ids[:6], raw[:6])) + [(arm.UC_ARM_REG_PC, raw[6] & ~1),
+                                              (arm.UC_ARM_REG_XPSR, xpsr & ~(1 << 9)),
+                                              (arm.UC_ARM_REG_SP, sp + 4 * words + (4 if xpsr & (1 << 9) else 0))]
         if extended:
-            fp = struct.unpack("<18I", bytes(mu.mem_read(sp + 32, 72)))
-            for i in range(16):
-                mu.reg_write(getattr(arm, f"UC_ARM_REG_S{i}"), fp[i])
-            mu.reg_write(arm.UC_ARM_REG_FPSCR, fp[16])
-            words = 26
-        mu.reg_write(arm.UC_ARM_REG_SP, sp + 4 * words + (4 if xpsr & (1 << 9) else 0))
-        mu.reg_write(arm.UC_ARM_REG_XPSR, xpsr & ~(1 << 9))
-        mu.reg_write(arm.UC_ARM_REG_PC, vals[6] & ~1)
+            regs += list(zip(fp_ids, raw[8:25]))
+        mu.reg_write_batch(regs)
         self._clock.cycles += EXCEPTION_RETURN_CYCLES
         self._clock.prev_end = 0
         if number == _EXC_SYSTICK:
