@@ -923,7 +923,6 @@ class Tm4c1294:
             An unmodelled access, a CPU fault, an exception return that does
             not match the exception taken.
         """
-        arm = self._arm
         clock = self._clock
         self.stop_at_loop_start = False
         while True:
@@ -995,7 +994,7 @@ class Tm4c1294:
 
     def _dispatch(self):
         primask = self._mu.reg_read(self._arm.UC_ARM_REG_PRIMASK) & 1
-        active = [n for n, _, _ in self._active]
+        active = [a[0] for a in self._active]
         if self._nmi_pending and _EXC_NMI not in active:
             self._nmi_pending = False
             self._exception_entry(_EXC_NMI, None)
@@ -1015,7 +1014,7 @@ class Tm4c1294:
     def _exception_entry(self, number, tick_time):
         """ARMv7-M exception entry (B1.5.6): push the frame on the main stack, LR = EXC_RETURN, IPSR, vector."""
         arm, mu = self._arm, self._mu
-        ids, fp_ids = self._frame_regs()
+        ids, _ = self._frame_regs()
         self.sleeping = False
         control, sp = mu.reg_read_batch([arm.UC_ARM_REG_CONTROL, arm.UC_ARM_REG_SP])
         fpca = bool(control & 0x4)  # an FP context is active: the extended frame
@@ -1027,9 +1026,12 @@ class Tm4c1294:
         vals[7] |= (1 << 9) if pad else 0
         xpsr = vals[7]
         data = struct.pack("<8I", *[v & 0xFFFFFFFF for v in vals])
+        # The FP part of the extended frame is reserved, as lazy stacking (FPCCR.LSPEN, the reset value)
+        # reserves it; S0-S15 and FPSCR come back from the saved context at the return (reading them one
+        # by one through the Python binding would double the cost of a step).
+        context = mu.context_save() if fpca else None
         if fpca:
-            fp = mu.reg_read_batch(fp_ids)
-            data += struct.pack("<18I", *[v & 0xFFFFFFFF for v in fp], 0)
+            data += bytes(72)
         mu.mem_write(frame_sp, data)
         exc_return = (0xFFFFFFF9 if not self._active else 0xFFFFFFF1) & ~(0x10 if fpca else 0)
         vtor = self.scs.get(0xD08, 0)
@@ -1037,7 +1039,7 @@ class Tm4c1294:
         mu.reg_write_batch([(arm.UC_ARM_REG_SP, frame_sp), (arm.UC_ARM_REG_LR, exc_return),
                             (arm.UC_ARM_REG_XPSR, (xpsr & ~0x1FF & ~(1 << 9)) | number),
                             (arm.UC_ARM_REG_PC, vector & ~1)])
-        self._active.append((number, exc_return, tick_time))
+        self._active.append((number, exc_return, tick_time, context))
         self._clock.cycles += EXCEPTION_ENTRY_CYCLES
         self._clock.prev_end = 0  # the vector fetch is not a taken branch of the image
 
@@ -1046,21 +1048,21 @@ class Tm4c1294:
         arm, mu = self._arm, self._mu
         if not self._active:
             raise EmulatorError(f"exception return to {pc:#010x} outside an exception handler")
-        number, exc_return, tick_time = self._active.pop()
+        number, exc_return, tick_time, context = self._active.pop()
         if (pc | 1) != exc_return:
             raise EmulatorError(f"exception {number} returned with EXC_RETURN {pc | 1:#010x}, entered with "
                                 f"{exc_return:#010x}")
-        ids, fp_ids = self._frame_regs()
+        ids, _ = self._frame_regs()
         sp = mu.reg_read(arm.UC_ARM_REG_SP)
         extended = not exc_return & 0x10
         words = 26 if extended else 8
-        raw = struct.unpack(f"<{words}I", bytes(mu.mem_read(sp, 4 * words)))
+        raw = struct.unpack("<8I", bytes(mu.mem_read(sp, 32)))
         xpsr = raw[7]
+        if extended:  # the FP registers as they were at the entry (see _exception_entry)
+            mu.context_restore(context)
         regs = list(zip(ids[:6], raw[:6])) + [(arm.UC_ARM_REG_PC, raw[6] & ~1),
                                               (arm.UC_ARM_REG_XPSR, xpsr & ~(1 << 9)),
                                               (arm.UC_ARM_REG_SP, sp + 4 * words + (4 if xpsr & (1 << 9) else 0))]
-        if extended:
-            regs += list(zip(fp_ids, raw[8:25]))
         mu.reg_write_batch(regs)
         self._clock.cycles += EXCEPTION_RETURN_CYCLES
         self._clock.prev_end = 0

@@ -241,9 +241,10 @@ def run(art, spec, scenario, *, n_steps: int | None = None, host: Trajectory | N
             us.append(tau)
             st.append(emu.read_u32(f"{p}_last_status"))
             outs.append(np.asarray(scenario.output(x), float))
-            ds.append(np.asarray(scenario.desired(t), float))
-            rs.append(np.asarray(scenario.reference(t), float))
-            dists.append(sim.disturbance(t))
+            # functions of t only: the host run's samples at the same instants
+            ds.append(host.desired[k])
+            rs.append(host.r[k])
+            dists.append(host.disturbance[k])
             x = sim.step(x, tau, t)
             if not np.all(np.isfinite(x)):
                 raise FloatingPointError(f"plant state became non-finite at t = {t + T:.4g} s")
@@ -364,7 +365,12 @@ def gate(st, art, spec, *, window_s: float | None = SYNTH_WINDOW_S, measured: Tr
         return "skipped: no target build", [], None
     sc = st.scenario
     n = sc.n_steps() if window_s is None else min(sc.n_steps(), int(round(window_s / sc.simulator.period)))
-    res = run(art, spec, sc, n_steps=n)
+    try:
+        res = run(art, spec, sc, n_steps=n)
+    except FloatingPointError as exc:  # the host loop itself diverged: nothing to compare with
+        m = {"pass": False, "samples": n, "failures": [f"the host loop diverged: {exc}"],
+             "window_s": n * sc.simulator.period}
+        return m, [Check("firmware_in_the_loop", False, f"FAILED: {m['failures'][0]}")], None
     m = dict(res.metrics)
     m["window_s"] = n * sc.simulator.period
     if measured is not None and res.trajectory is not None:

@@ -311,9 +311,9 @@ def write_report(out_dir: Path, *, name: str, title: str, design, law, scenario,
                   "estimate from the emulated instruction count.", ""]
     elif b:
         lines += [f"Firmware budget: {b}.", ""]
-    if m.get("firmware_in_the_loop") and m["firmware_in_the_loop"] != {} and \
-            not (isinstance(m["firmware_in_the_loop"], dict) and m["firmware_in_the_loop"].get("applies") is False):
-        lines += firmware_loop_lines(m["firmware_in_the_loop"])
+    fil = m.get("firmware_in_the_loop")
+    if fil and not (isinstance(fil, dict) and fil.get("applies") is False):  # robot designs with a board
+        lines += firmware_loop_lines(fil)
     cg = m["codegen"]
     lines += ["## Generated code", "", f"- Prefix `{cg['prefix']}`, digest `{cg['digest']}`.",
               f"- Target: {cg['target']}."]
