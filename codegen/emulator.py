@@ -904,6 +904,16 @@ class Tm4c1294:
 
     # -- the whole image on the instruction clock
     @property
+    def systick_enabled_at(self):
+        """The clock cycle the image enabled the SysTick counter at (None before)."""
+        return self._systick_enabled_at
+
+    @property
+    def cost_model(self):
+        """The instruction clock's ``{"cycles_per_instruction", "cycles_per_taken_branch"}``."""
+        return {"cycles_per_instruction": self._clock.cpi, "cycles_per_taken_branch": self._clock.branch_cycles}
+
+    @property
     def systick_period_cycles(self):
         """RVR + 1 as the image programmed it (None before the loop starts)."""
         return None if not self.systick_started else (self.scs.get(0x014, 0) & 0xFFFFFF) + 1
@@ -1134,7 +1144,8 @@ class Tm4c1294:
                     else int(self.pll_locked)
             return self._sysctl_read(off)
         if _SCS <= addr < _SCS + 0x1000:
-            return self.scs.get(addr - _SCS, 0)
+            off = addr - _SCS
+            return self._scs_read(off) if off in (0x018, 0xD04) else self.scs.get(off, 0)  # CSR: no clear
         if _ADC0 <= addr < _ADC0 + 0x1000:
             return self._adc_read(addr - _ADC0, consume=False)
         for base, _, read in self._blocks:

@@ -123,7 +123,7 @@ def booted(elf, **config):
     for name, value in config.items():
         emu.mem_write(emu.symbols[name][0], struct.pack("<I", value))
     assert emu.boot()["loop_started"]
-    return emu, emu._systick_enabled_at
+    return emu, emu.systick_enabled_at
 
 
 def u32(emu, name):
@@ -140,7 +140,7 @@ def test_systick_ticks_every_reload_plus_one_cycles(image):
     # CVR counts down from RVR to 0 and reloads: 300 cycles after the 11th tick it reads RVR + 1 - 300
     emu.run_until(t0 + 11 * (RELOAD + 1) + 300)
     assert emu.sleeping
-    assert emu._scs_read(0x018) == RELOAD + 1 - 300
+    assert emu.peek(0xE000E018) == RELOAD + 1 - 300
 
 
 @NEED_ARM

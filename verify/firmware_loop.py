@@ -217,15 +217,14 @@ def run(art, spec, scenario, *, n_steps: int | None = None, host: Trajectory | N
     boot = emu.boot()
     metrics["boot"] = {k: boot[k] for k in ("loop_started", "instructions", "sysclk_hz", "systick_reload",
                                              "violations")}
-    metrics["cost_model"] = {"cycles_per_instruction": emu._clock.cpi, "cycles_per_taken_branch":
-                             emu._clock.branch_cycles, "source": "codegen.budget.cycles, conservative end"}
+    metrics["cost_model"] = dict(emu.cost_model, source="codegen.budget.cycles, conservative end")
     if not boot["loop_started"] or boot["violations"]:
         metrics.update({"pass": False, "failures": [f"the loop did not start: {boot['violations']}, fw_fault "
                                                     f"{emu.read_u32(f'{p}_fw_fault'):#010x}"]})
         return FirmwareLoopRun(metrics, None, host, list(emu.systick_log))
     f_sys = float(emu.sysclk_hz)
     period_cycles = T * f_sys  # the plant's period on the emulated clock
-    first = emu._systick_enabled_at + round(period_cycles)  # the nominal first tick: plant time 0
+    first = emu.systick_enabled_at + round(period_cycles)  # the nominal first tick: plant time 0
     channels = spec.adc_channels
     xs, us, st, outs, ds, rs, dists = [np.asarray(scenario.x0, float).copy()], [], [], [], [], [], []
     error = None
