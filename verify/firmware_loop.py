@@ -73,7 +73,8 @@ class FirmwareLoopRun:
         See :func:`run`.
     trajectory : verify.closed_loop.Trajectory or None
         The FIL run (u = torque decoded from the pins, status = the image's
-        ``<p>_last_status`` after each period); None when the image did not
+        ``<p>_last_status`` after each period, y = the plant state: the
+        image's estimate stays in the image); None when the image did not
         start its loop.
     host : verify.closed_loop.Trajectory
         The host closed loop it was compared with.
@@ -237,6 +238,9 @@ def run(art, spec, scenario, *, n_steps: int | None = None, host: Trajectory | N
             emu.analog_inputs = {ch: int(c) for ch, c in zip(channels, counts)}
             emu.run_until(first + round((k + 1) * period_cycles))
             tau, _ = actuator_torque(emu, spec)
+            x_next = sim.step(x, tau, t)
+            if not np.all(np.isfinite(x_next)):
+                raise FloatingPointError(f"plant state became non-finite at t = {t + T:.4g} s")
             us.append(tau)
             st.append(emu.read_u32(f"{p}_last_status"))
             outs.append(np.asarray(scenario.output(x), float))
@@ -244,9 +248,7 @@ def run(art, spec, scenario, *, n_steps: int | None = None, host: Trajectory | N
             ds.append(host.desired[k])
             rs.append(host.r[k])
             dists.append(host.disturbance[k])
-            x = sim.step(x, tau, t)
-            if not np.all(np.isfinite(x)):
-                raise FloatingPointError(f"plant state became non-finite at t = {t + T:.4g} s")
+            x = x_next
             xs.append(x)
     except (EmulatorError, FloatingPointError) as exc:
         error = f"{type(exc).__name__}: {exc}"
