@@ -371,6 +371,19 @@ class BoardSpec:
         c = np.asarray(counts, float).reshape(self.nq)
         return np.asarray(self.q_at_min) + (c - np.asarray(self.counts_at_min)) * np.asarray(self.rad_per_count)
 
+    def pin_duty(self, duty) -> np.ndarray:
+        """The duty a PWM pin carries for a commanded duty: the I/O layer's rule (``<p>_duty_counts``).
+
+        n = (uint32)(d * (LOAD + 1) + 0.5) in float32, at most LOAD (the compare
+        register holds n - 1 and the generator's high time is CMP + 1 counts);
+        d <= 0 or NaN: the output off. The high time is n of LOAD + 1 counts, so
+        a full duty gives LOAD / (LOAD + 1), not 1.
+        """
+        d = np.minimum(np.asarray(duty, dtype=np.float32), np.float32(1.0))
+        n = np.floor(d * np.float32(self.pwm_load + 1) + np.float32(0.5)).astype(np.float64)
+        n = np.where(d > 0, np.minimum(n, self.pwm_load), 0.0)
+        return n / (self.pwm_load + 1)
+
     def torque(self, duty, direction) -> np.ndarray:
         """The driver model: duty in [0, 1] and a direction bit -> joint torque (N m)."""
         sign = np.where(np.asarray(direction).reshape(self.nq) != 0, -1.0, 1.0)

@@ -362,7 +362,7 @@ def test_measured_loop_runs_for_a_robot_design(arm2, built):
     taus = []
     for x in traj.x[:5]:
         duty, direction, _ = hb.step(spec.counts(x[:spec.nq]))
-        taus.append(spec.torque(duty, direction))
+        taus.append(spec.torque(spec.pin_duty(duty), direction))
     assert np.all(traj.u[0] == 0)
     assert np.array_equal(traj.u[1:5], np.array(taus[:4]))
     # the quantization is visible: the measured run is not the ideal one

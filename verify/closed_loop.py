@@ -128,7 +128,7 @@ class FirmwareController:
         if self.k in self.glitches:
             counts = np.asarray(self.glitches[self.k], dtype=np.uint16).reshape(n)
         duty, direction, status = self.board.step(counts)
-        tau = self.spec.torque(duty, direction)
+        tau = self.spec.torque(self.spec.pin_duty(duty), direction)  # what the PWM pins carry
         applied = np.zeros(n) if status & STATUS_DRIVERS_OFF else self._pending
         self._pending = tau
         self.log["counts"].append(counts)

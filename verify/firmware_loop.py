@@ -120,35 +120,8 @@ def actuator_torque(emu: Tm4c1294, spec) -> tuple[np.ndarray, dict]:
 
 
 def pin_duty(spec, duty) -> np.ndarray:
-    """The duty a PWM pin carries for a commanded duty: the I/O layer's rule (``<p>_duty_counts``).
-
-    n = (uint32)(d * (LOAD + 1) + 0.5) in float32, at most LOAD (the compare
-    register holds n - 1 and the generator's high time is CMP + 1 counts);
-    d <= 0 or NaN: the output off. The high time is n of LOAD + 1 counts, so
-    a full duty gives LOAD / (LOAD + 1), not 1.
-    """
-    d = np.minimum(np.asarray(duty, dtype=np.float32), np.float32(1.0))
-    n = np.floor(d * np.float32(spec.pwm_load + 1) + np.float32(0.5)).astype(np.float64)
-    n = np.where(d > 0, np.minimum(n, spec.pwm_load), 0.0)
-    return n / (spec.pwm_load + 1)
-
-
-class _PinDutyBoard:
-    """A :class:`codegen.board.HostBoard` whose duty is what the pins carry (:func:`pin_duty`)."""
-
-    def __init__(self, board):
-        self._board = board
-        self.spec = board.spec
-
-    def reset(self):
-        self._board.reset()
-
-    def step(self, counts):
-        duty, direction, status = self._board.step(counts)
-        return pin_duty(self.spec, duty), direction, status
-
-    def estimate(self):
-        return self._board.estimate()
+    """The duty the PWM pins carry (:meth:`codegen.board.BoardSpec.pin_duty`)."""
+    return spec.pin_duty(duty)
 
 
 def host_run(art, spec, scenario, n_steps=None) -> Trajectory:
@@ -156,14 +129,15 @@ def host_run(art, spec, scenario, n_steps=None) -> Trajectory:
 
     :class:`verify.closed_loop.FirmwareController` on the host build's
     ``<p>_fw_step`` (the same estimator, ADC quantization and one-sample
-    delay), with the duty the PWM pins carry (:func:`pin_duty`): the I/O
-    layer caps the high time at LOAD of LOAD + 1 counts, one count below the
-    full duty the board layer may command.
+    delay), which applies the duty the PWM pins carry
+    (:meth:`codegen.board.BoardSpec.pin_duty`): the I/O layer caps the high
+    time at LOAD of LOAD + 1 counts, one count below the full duty the board
+    layer may command.
     """
     with open(art.manifest, encoding="utf-8") as fh:
         man = json.load(fh)
     hb = HostBoard(art.host_lib, art.prefix, spec, nx=int(man["nx"]), nr=int(man["nr"]))
-    return simulate(scenario, FirmwareController(_PinDutyBoard(hb)), n_steps=n_steps)
+    return simulate(scenario, FirmwareController(hb), n_steps=n_steps)
 
 
 def run(art, spec, scenario, *, n_steps: int | None = None, host: Trajectory | None = None,
