@@ -36,3 +36,18 @@ def test_tracking_plots_are_written(tmp_path):
                           u_max=np.array([1.0]), title="toy")
     assert files and all((tmp_path / f).stat().st_size > 1000 for f in files)
     assert {(tmp_path / f).read_bytes()[:8] for f in files} == {b"\x89PNG\r\n\x1a\n"}
+
+
+def test_plot_envelope_keeps_every_peak_and_the_time_order():
+    from verify.report import MAX_PLOT_POINTS, envelope
+
+    rng = np.random.default_rng(5)
+    t = np.arange(50_000) * 1e-3
+    y = np.sin(t) + 0.01 * rng.standard_normal(t.size)
+    y[12_345] = 7.0  # a one-sample spike must survive
+    te, ye = envelope(t, y)
+    assert te.size <= MAX_PLOT_POINTS and np.all(np.diff(te) >= 0)
+    assert ye.max() == y.max() == 7.0 and ye.min() == y.min()
+    assert set(te) <= set(t)
+    short_t, short_y = envelope(t[:100], y[:100])
+    assert short_t is not None and np.array_equal(short_y, y[:100])

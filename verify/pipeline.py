@@ -627,6 +627,28 @@ def _build_one(design: Path, out_root: Path, duration, update_golden: bool = Fal
                           f"per-step max rel |u_C - u_numpy| = {m['per_step']['max_rel_u']:.2e}")
 
 
+def _expected_work(design: Path) -> float:
+    """A rough cost of a design's build: plant integration steps of one run (duration x rate x substeps).
+
+    Only orders the parallel build (longest first, so the two 50 s biped
+    runs do not start last); a file that cannot be read sorts first and
+    fails there, as it would anyway.
+    """
+    import tomllib
+
+    try:
+        cfg = tomllib.loads(Path(design).read_text(encoding="utf-8"))
+        rate = float(cfg["law"]["rate_hz"])
+        scen = cfg.get("scenario", {}).get("options", cfg.get("scenario", {}))
+        ref = cfg.get("reference", {}).get("options", cfg.get("reference", {}))
+        duration = float(scen.get("duration", ref.get("duration", 1.0)))
+        substeps = float(scen["substeps"]) if "substeps" in scen else (
+            1.0 / (rate * float(scen["rk4_step"])) if "rk4_step" in scen else 1.0)
+        return duration * rate * substeps
+    except (OSError, ValueError, KeyError, TypeError, ZeroDivisionError, tomllib.TOMLDecodeError):
+        return float("inf")
+
+
 def _worker_init(lines) -> None:
     """Each worker process of the parallel build draws its progress bars on its own terminal line."""
     with lines.get_lock():
@@ -671,8 +693,12 @@ def main(argv=None) -> int:
         lines = ctx.Value("i", 0)
         with ProcessPoolExecutor(max_workers=args.jobs, mp_context=ctx, initializer=_worker_init,
                                  initargs=(lines,)) as pool:
-            futures = [pool.submit(_build_one, d, args.out, args.duration, args.update_golden, args.plots)
-                       for d in args.designs]
+            # submitted longest first (the pool then packs the short ones around them), reported in order
+            order = sorted(range(len(args.designs)), key=lambda i: _expected_work(args.designs[i]), reverse=True)
+            futures = [None] * len(args.designs)
+            for i in order:
+                futures[i] = pool.submit(_build_one, args.designs[i], args.out, args.duration, args.update_golden,
+                                         args.plots)
             for f in futures:  # in the order given, whatever order they finish in
                 report(*f.result())
     print(f"summary: {write_summary(args.out, failures)}")

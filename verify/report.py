@@ -12,6 +12,34 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 
+#: a figure 1000 pixels wide shows no more: longer series are drawn as their
+#: min/max envelope over this many buckets (every peak kept), which makes a
+#: 50 s run at 1 kHz a few times faster to draw
+MAX_PLOT_POINTS = 4000
+
+
+def envelope(t, y, max_points: int = MAX_PLOT_POINTS):
+    """``(t, y)`` reduced to the min and the max of each of ``max_points / 2`` buckets, in time order.
+
+    A series of at most ``max_points`` samples is returned as it is.
+    """
+    t, y = np.asarray(t), np.asarray(y)
+    if t.size <= max_points:
+        return t, y
+    buckets = max_points // 2
+    edges = np.linspace(0, t.size, buckets + 1).astype(int)
+    idx = []
+    for a, b in zip(edges[:-1], edges[1:]):
+        lo, hi = a + int(np.argmin(y[a:b])), a + int(np.argmax(y[a:b]))
+        idx.extend(sorted((lo, hi)))
+    idx = np.array(idx)
+    return t[idx], y[idx]
+
+
+def _plot(ax, t, y, *args, **kwargs):
+    ax.plot(*envelope(t, y), *args, **kwargs)
+
+
 def _outputs_figure(trajs: dict, path: Path, *, output_names, title: str) -> None:
     """Each output against its desired value, and the tracking error, for every run."""
     first = next(iter(trajs.values()))
@@ -19,10 +47,10 @@ def _outputs_figure(trajs: dict, path: Path, *, output_names, title: str) -> Non
     fig, axes = plt.subplots(ny, 2, figsize=(10, 2.2 * ny), squeeze=False, sharex=True)
     for i in range(ny):
         ax, ae = axes[i]
-        ax.plot(first.t, first.desired[:, i], "k--", lw=1, label="desired")
+        _plot(ax, first.t, first.desired[:, i], "k--", lw=1, label="desired")
         for label, tr in trajs.items():
-            ax.plot(tr.t, tr.output[:, i], lw=1, label=label)
-            ae.plot(tr.t, tr.error[:, i], lw=1, label=label)
+            _plot(ax, tr.t, tr.output[:, i], lw=1, label=label)
+            _plot(ae, tr.t, tr.error[:, i], lw=1, label=label)
         ax.set_ylabel(output_names[i] if i < len(output_names) else f"y{i}", fontsize=8)
         ae.set_ylabel("error", fontsize=8)
     axes[0][0].legend(fontsize=7)
@@ -42,7 +70,7 @@ def _inputs_figure(trajs: dict, path: Path, *, u_names, u_max, title: str) -> No
     for i in range(nu):
         ax = axes[i][0]
         for label, tr in trajs.items():
-            ax.plot(tr.t, tr.u[:, i], lw=1, label=label)
+            _plot(ax, tr.t, tr.u[:, i], lw=1, label=label)
         ax.axhline(u_max[i], color="r", lw=0.6, ls=":")
         ax.axhline(-u_max[i], color="r", lw=0.6, ls=":")
         ax.set_ylabel(u_names[i] if i < len(u_names) else f"u{i}", fontsize=8)
@@ -63,7 +91,8 @@ def plot_tracking(trajs: dict, out_dir: Path, *, output_names, u_names, u_max, t
     first = next(iter(trajs.values()))
     if first.disturbance.size and np.any(first.disturbance != 0):
         fig, ax = plt.subplots(figsize=(7, 2.5))
-        ax.plot(first.t, first.disturbance, lw=1)
+        for j in range(first.disturbance.shape[1]):
+            _plot(ax, first.t, first.disturbance[:, j], lw=1)
         ax.set_xlabel("t (s)")
         ax.set_ylabel("disturbance")
         ax.set_title(f"{title}: disturbance applied to the plant", fontsize=9)
