@@ -134,6 +134,13 @@ def test_make_refusals(arm3, arm3_setup):
         jt.make(arm3, law, design, reference=ref, duraton=1.0)
     with pytest.raises(OptionError, match="'substeps'"):
         jt.make(arm3, law, design, reference=ref, substeps=0)
+    # the limits are reported instead of gated only with a stated reason, and a reason only with "report"
+    with pytest.raises(OptionError, match="joint_range = 'report' needs joint_range_reason"):
+        jt.make(arm3, law, design, reference=ref, joint_range="report")
+    with pytest.raises(OptionError, match="joint_range_reason is given but joint_range = 'check'"):
+        jt.make(arm3, law, design, reference=ref, joint_range_reason="Fig. 8")
+    with pytest.raises(OptionError, match="'joint_range'"):
+        jt.make(arm3, law, design, reference=ref, joint_range="ignore")
     with pytest.raises(ValueError, match="is for fixed-base URDF robots"):
         jt.make(plants.load("cart_table", dt=0.01, zc=0.8), law, design, reference=ref)
     arm2_law = synth.family("hinf_continuous").law(synth.family("hinf_continuous").design(plants.load("arm2"),
@@ -164,9 +171,15 @@ def test_limit_and_error_checks_on_given_runs(arm3):
     checks = {c.name: c for c in jt.limit_checks({"numpy": inside, "generated_c": outside}, arm3)}
     assert checks["joint_range (numpy)"].passed and checks["velocity_limit (numpy)"].passed
     rng = checks["joint_range (generated_c)"]
-    assert not rng.passed and "joint 'elbow' position -3.4 at t = 0.07 s" in rng.figures
+    assert not rng.passed and "joint 'elbow' from t = 0.07 s, 1 samples, worst position -3.4 at t = 0.07 s" in rng.figures
     vel = checks["velocity_limit (generated_c)"]
-    assert not vel.passed and "joint 'yaw' velocity 9 at t = 0.1 s" in vel.figures
+    assert not vel.passed and "joint 'yaw' from t = 0.1 s, 1 samples, worst velocity 9 at t = 0.1 s" in vel.figures
+    assert checks["torque_limit (generated_c)"].passed
+    # the design file states the excursion as a paper's behaviour: reported, with the reason, not gated
+    rep = {c.name: c for c in jt.limit_checks({"generated_c": outside}, arm3, mode="report", reason="Fig. 8")}
+    assert rep["joint_range (generated_c)"].passed
+    assert rep["joint_range (generated_c)"].figures.startswith("reported, not gated (design file: joint_range = "
+                                                               "'report': Fig. 8)")
     m = jt.run_figures(outside, arm3, 0.0)
     assert m["range_violations"] == 1 and m["velocity_violations"] == 1
     # tracking error: |q_d - q| = 3.4 on the elbow at t = 0.07 s, after settle_time 0.05 s

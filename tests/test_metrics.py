@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from verify.closed_loop import STATUS_SATURATED, Trajectory
-from verify.metrics import (limit_violations, mse_over_time, rise_time, settling_time, step_response,
+from verify.metrics import (joint_limit_figures, limit_violations, mse_over_time, rise_time, settling_time, step_response,
                             tracking_metrics, trajectory_agreement)
 
 
@@ -76,7 +76,58 @@ def test_limit_violations_name_column_time_and_worst_value():
     v = np.array([[0, 0], [0, 2.5], [0, 3.0], [-1.5, 0], [0, 0]], float)
     out = limit_violations(t, v, [-1.0, -2.0], [1.0, 2.0])
     assert [o["index"] for o in out] == [0, 1]
-    assert out[0] == {"index": 0, "first_time_s": pytest.approx(0.3), "worst_value": -1.5, "samples": 1,
-                      "limit": [-1.0, 1.0]}
+    assert out[0] == {"index": 0, "first_time_s": pytest.approx(0.3), "worst_value": -1.5,
+                      "worst_time_s": pytest.approx(0.3), "samples": 1, "limit": [-1.0, 1.0]}
     assert out[1]["first_time_s"] == pytest.approx(0.1) and out[1]["worst_value"] == 3.0 and out[1]["samples"] == 2
+    assert out[1]["worst_time_s"] == pytest.approx(0.2)
     assert limit_violations(t, 0 * v, -1.0, 1.0) == []
+
+
+class _TwoJointArm:
+    """The limits of a 2-joint robot (what joint_limit_figures reads of a plant)."""
+
+    nq = 2
+    joint_names = ("a", "b")
+    q_min = np.array([-1.0, -2.0])
+    q_max = np.array([1.0, 2.0])
+    v_max = np.array([3.0, 3.0])
+    tau_max = np.array([5.0, 10.0])
+
+
+def test_joint_limit_figures_name_joint_time_and_worst_value_of_each_limit():
+    """Position (every state incl. the last), velocity (|v|) and torque (|u|) violations by hand."""
+    T, N = 0.1, 5
+    x = np.zeros((N + 1, 4))
+    x[2, 1] = -2.5          # joint b below -2 at t = 0.2 s
+    x[5, 0] = 1.2           # joint a above 1 at the state after the run, t = 0.5 s
+    x[3, 3] = -3.5          # joint b speed above 3 at t = 0.3 s
+    u = np.zeros((N, 2))
+    u[1, 0] = 5.0           # joint a at its torque limit (not outside)
+    u[4, 1] = -12.0         # joint b above its torque limit at t = 0.4 s
+    status = np.array([0, STATUS_SATURATED, 0, 0, 0])
+    traj = Trajectory(t=np.arange(N) * T, x=x, y=x[:-1], r=np.zeros((N, 6)), u=u, status=status,
+                      desired=np.zeros((N, 2)), output=x[:-1, :2], disturbance=np.zeros((N, 2)), period=T)
+    f = joint_limit_figures(traj, _TwoJointArm())
+    assert not f["inside"]
+    pos = f["position"]
+    assert pos["samples"] == N + 1 and pos["samples_outside"] == 2
+    assert [(w["joint"], w["worst_value"]) for w in pos["violations"]] == [("a", 1.2), ("b", -2.5)]
+    assert pos["violations"][0]["first_time_s"] == pytest.approx(0.5)
+    assert pos["violations"][1]["worst_time_s"] == pytest.approx(0.2)
+    assert pos["closest"]["joint"] == "b" and pos["closest"]["margin"] == pytest.approx(-0.5)
+    vel = f["velocity"]
+    assert [(w["joint"], w["worst_value"], w["limit"]) for w in vel["violations"]] == [("b", -3.5, [-3.0, 3.0])]
+    tq = f["torque"]
+    assert tq["samples"] == N and [(w["joint"], w["worst_value"]) for w in tq["violations"]] == [("b", -12.0)]
+    assert tq["violations"][0]["first_time_s"] == pytest.approx(0.4)
+    assert tq["at_limit"] == [{"joint": "a", "samples": 1, "first_time_s": pytest.approx(0.1)},
+                              {"joint": "b", "samples": 1, "first_time_s": pytest.approx(0.4)}]
+    assert tq["saturated_samples"] == 1
+    # everything inside: no violation, the closest approach is the smallest distance to a bound
+    quiet = Trajectory(t=traj.t, x=0.5 * np.ones((N + 1, 4)), y=traj.y, r=traj.r, u=np.ones((N, 2)),
+                       status=np.zeros(N, int), desired=traj.desired, output=traj.output,
+                       disturbance=traj.disturbance, period=T)
+    g = joint_limit_figures(quiet, _TwoJointArm())
+    assert g["inside"] and g["position"]["closest"] == {"joint": "a", "time_s": 0.0, "value": 0.5,
+                                                        "margin": pytest.approx(0.5)}
+    assert g["torque"]["room"] == pytest.approx([4.0, 9.0])

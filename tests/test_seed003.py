@@ -185,7 +185,8 @@ def test_report_and_plots(scenario, metrics, runs, compared, tmp_path):
 
 def test_checks_pass_on_the_blf_run(scenario, runs, metrics, blf_parts):
     checks = scenario.checks(runs, metrics)
-    assert {c.name for c in checks} == {"joint_range", "barrier_set"}
+    assert {c.name for c in checks} == {f"{k} ({run})" for k in ("joint_range", "velocity_limit", "torque_limit")
+                                        for run in runs} | {"barrier_set"}
     assert all(c.passed for c in checks), [c.figures for c in checks]
     b = metrics["barrier"]["numpy"]
     assert b["samples_outside"] == 0 and b["samples_clipped"] == 0 and b["adaptive_gain_finite"]
@@ -207,7 +208,8 @@ def test_pid_design_gets_only_the_joint_range_check(plant, pid_parts, blf_parts,
     d_blf, law_blf = blf_parts
     sm = scen.extra_metrics(own, Compared("biped6_blf", "blf", law_blf, d_blf, runs["numpy"]))
     checks = scen.checks(own, sm)
-    assert [c.name for c in checks] == ["joint_range"] and checks[0].passed
+    assert [c.name for c in checks] == ["joint_range (numpy)", "velocity_limit (numpy)", "torque_limit (numpy)"]
+    assert all(c.passed for c in checks)
     assert sm["barrier"] == {} and sm["barrier_compared"]["samples_outside"] == 0
     assert sm["comparison"]["ratios"]["J_e_hip_blf_over_pid"] == (
         sm["table_ii"]["compared"]["J_e_hip"] / sm["table_ii"]["numpy"]["J_e_hip"])
@@ -220,9 +222,10 @@ def test_joint_range_check_fails_on_a_sample_outside(scenario, runs, compared, p
     j = plant.joint_names.index("l_knee")
     x[1500, j] = plant.q_max[j] + math.radians(0.5)
     bad_runs = {"numpy": dataclasses.replace(bad, x=x)}
-    c = _check(scenario.checks(bad_runs, scenario.extra_metrics(bad_runs, compared)), "joint_range")
+    c = _check(scenario.checks(bad_runs, scenario.extra_metrics(bad_runs, compared)), "joint_range (numpy)")
     assert not c.passed
-    assert "1 of" in c.figures and "l_knee by 0.5 deg at t = 1.500 s" in c.figures
+    worst = plant.q_max[j] + math.radians(0.5)
+    assert "1 of" in c.figures and f"joint 'l_knee' from t = 1.5 s, 1 samples, worst position {worst:.6g}" in c.figures
 
 
 def test_barrier_check_fails_on_a_sample_outside(scenario, runs, blf_parts):

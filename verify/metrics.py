@@ -98,21 +98,86 @@ def step_response(y, step: float) -> tuple[float, float]:
 def limit_violations(t, values, lo, hi) -> list[dict]:
     """Where ``values`` (N, n) leave ``[lo, hi]``: per offending column, the first time and the worst value.
 
-    Returns a list of ``{"index", "first_time_s", "worst_value", "samples", "limit"}``, empty when
-    everything is inside.
+    Returns a list of ``{"index", "first_time_s", "worst_value", "worst_time_s", "samples", "limit"}``,
+    empty when everything is inside. The worst value is the one farthest outside its bound.
     """
+    t = np.asarray(t, float)
     v = np.asarray(values, float).reshape(len(t), -1)
     lo = np.broadcast_to(np.asarray(lo, float), v.shape[1:])
     hi = np.broadcast_to(np.asarray(hi, float), v.shape[1:])
     out = []
     for j in range(v.shape[1]):
-        below, above = v[:, j] < lo[j], v[:, j] > hi[j]
-        bad = below | above
+        excess = np.maximum(v[:, j] - hi[j], lo[j] - v[:, j])  # > 0 outside
+        bad = excess > 0
         if not np.any(bad):
             continue
-        k = int(np.argmax(bad))
-        worst = float(v[:, j].min()) if below.any() and (lo[j] - v[:, j].min() >= v[:, j].max() - hi[j]) \
-            else float(v[:, j].max())
-        out.append({"index": j, "first_time_s": float(np.asarray(t)[k]), "worst_value": worst,
-                    "samples": int(bad.sum()), "limit": [float(lo[j]), float(hi[j])]})
+        k, w = int(np.argmax(bad)), int(np.argmax(excess))
+        out.append({"index": j, "first_time_s": float(t[k]), "worst_value": float(v[w, j]),
+                    "worst_time_s": float(t[w]), "samples": int(bad.sum()), "limit": [float(lo[j]), float(hi[j])]})
+    return out
+
+
+#: |u| within this fraction of tau_max counts as "at the torque limit": the
+#: clipped output of the float32 C law is tau_max rounded to float32
+#: (relative error <= 6e-8), so this slack admits it; ours
+TORQUE_AT_LIMIT_REL = 1e-6
+
+#: the limits :func:`joint_limit_figures` checks, in report order
+JOINT_LIMIT_KINDS = ("position", "velocity", "torque")
+
+
+def _limit_kind_figures(t, values, lo, hi, joint_names) -> dict:
+    """Violations (with joint names) and the closest approach of one kind of limit over a run."""
+    v = np.asarray(values, float).reshape(len(t), -1)
+    lo = np.broadcast_to(np.asarray(lo, float), v.shape[1:])
+    hi = np.broadcast_to(np.asarray(hi, float), v.shape[1:])
+    margin = np.minimum(hi - v, v - lo)  # < 0 outside
+    k, j = np.unravel_index(int(np.argmin(margin)), margin.shape)
+    violations = [{"joint": joint_names[o["index"]], **{key: val for key, val in o.items() if key != "index"}}
+                  for o in limit_violations(t, v, lo, hi)]
+    return {"samples": int(v.shape[0]), "samples_outside": int(np.count_nonzero((margin < 0).any(axis=1))),
+            "violations": violations,
+            "closest": {"joint": joint_names[j], "time_s": float(np.asarray(t)[k]), "value": float(v[k, j]),
+                        "margin": float(margin[k, j])},
+            "room": margin.min(axis=0).tolist()}
+
+
+def joint_limit_figures(traj: Trajectory, plant) -> dict:
+    """Joint range, velocity and torque limits of a robot over a whole run, each violation with time and joint.
+
+    Parameters
+    ----------
+    traj : verify.closed_loop.Trajectory
+        A run of a robot law (plant state ``x = [q, v]``; every state,
+        including the one after the last sample, is checked).
+    plant : plants.RigidBodyPlant
+        Gives ``q_min, q_max`` (position), ``v_max`` (|v|) and ``tau_max`` (|u|).
+
+    Returns
+    -------
+    dict
+        ``position``, ``velocity``, ``torque``: each ``{"samples",
+        "samples_outside", "violations" (per joint: "joint", "first_time_s",
+        "worst_value", "worst_time_s", "samples", "limit"), "closest"
+        ("joint", "time_s", "value", "margin": the smallest distance to a
+        bound, < 0 outside), "room" (per joint, the smallest distance)}``;
+        ``torque`` also has ``at_limit`` (per joint: samples with |u| at
+        tau_max, and the first time) and ``saturated_samples`` (samples the
+        controller flagged SATURATED, whatever its own limit); ``inside``
+        (no violation of any kind).
+    """
+    n = plant.nq
+    names = tuple(plant.joint_names)
+    t_state = np.arange(len(traj.x)) * traj.period
+    q, v = traj.x[:, :n], traj.x[:, n:2 * n]
+    tau = np.asarray(plant.tau_max, float)
+    out = {"position": _limit_kind_figures(t_state, q, plant.q_min, plant.q_max, names),
+           "velocity": _limit_kind_figures(t_state, v, -np.asarray(plant.v_max, float), plant.v_max, names),
+           "torque": _limit_kind_figures(traj.t, traj.u, -tau, tau, names)}
+    at = np.abs(traj.u) >= tau * (1.0 - TORQUE_AT_LIMIT_REL)
+    out["torque"]["at_limit"] = [{"joint": names[j], "samples": int(at[:, j].sum()),
+                                  "first_time_s": float(traj.t[int(np.argmax(at[:, j]))])}
+                                 for j in range(n) if at[:, j].any()]
+    out["torque"]["saturated_samples"] = int(np.count_nonzero(traj.status & STATUS_SATURATED))
+    out["inside"] = not any(out[k]["violations"] for k in JOINT_LIMIT_KINDS)
     return out

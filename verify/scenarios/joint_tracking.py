@@ -12,11 +12,16 @@ over each period (:class:`verify.plant_sim.RobotSimulator`), a
 disturbance torque is added at the joints, the robot starts at
 ``q_d(0) + initial_offset`` with ``v_d(0)``. Checks (a failed one fails the
 build): every state of both runs inside the joint position range and the
-velocity limits of the URDF; the tracking error after ``settle_time``
-below ``error_bound`` when the design file sets one.
+velocity limits of the URDF and every input inside its torque limits
+(:func:`limit_checks`, shared by every robot experiment; reported only when
+the design file says ``joint_range = "report"`` with its reason); the
+tracking error after ``settle_time`` below ``error_bound`` when the design
+file sets one.
 """
 
 from __future__ import annotations
+
+from functools import partial
 
 import casadi as ca
 import numpy as np
@@ -26,8 +31,19 @@ from plants import RigidBodyPlant
 from synth.options import REQUIRED, Option, OptionError, Schema
 from synth.references.joint_space import per_joint
 
+from ..metrics import JOINT_LIMIT_KINDS, joint_limit_figures
 from ..plant_sim import RobotSimulator
 from .base import Check, Scenario
+
+#: the two options every robot experiment's schema carries: whether the joint
+#: limits gate the build, and the design file's reason when they do not
+LIMIT_OPTIONS = (
+    Option("joint_range", "check", "-", "joint range, velocity and torque limits over the whole run: 'check' "
+           "(a violation fails the build) or 'report' (a reproduced paper behaviour; needs joint_range_reason)",
+           kind="str", choices=("check", "report")),
+    Option("joint_range_reason", None, "-", "with joint_range = 'report': why the design may leave its limits "
+           "(a sentence citing the paper's behaviour it reproduces)", kind="any"),
+)
 
 #: options of the ``[scenario]`` table (all defaults ours)
 OPTIONS = Schema(
@@ -44,6 +60,7 @@ OPTIONS = Schema(
     Option("settle_time", 0.0, "s", "the tracking-error bound applies from this time on", low=0.0),
     Option("error_bound", None, "rad or m", "bound on |q_d - q| per joint after settle_time (a failing "
            "check); not set: no bound", kind="vector", low=0.0, low_open=True),
+    *LIMIT_OPTIONS,
 )
 
 #: disturbance kind -> the options of its table
@@ -147,26 +164,6 @@ def start_state(reference, plant, offset) -> np.ndarray:
 # ----------------------------------------------------------------------------
 # figures and checks of a run
 
-def _state_times(run) -> np.ndarray:
-    """Times of every plant state of a run (the last one after the run)."""
-    return np.arange(len(run.x)) * run.period
-
-
-def limit_excursions(run, plant) -> dict:
-    """Samples outside the position range / velocity limits and the worst excursion of each."""
-    n = plant.nq
-    q, v = run.x[:, :n], run.x[:, n:2 * n]
-    over_q = np.maximum(q - plant.q_max, plant.q_min - q)       # > 0 outside the range
-    over_v = np.abs(v) - plant.v_max                              # > 0 above the limit
-    out = {}
-    for what, over, vals in (("range", over_q, q), ("velocity", over_v, v)):
-        k, j = np.unravel_index(int(np.argmax(over)), over.shape)
-        out[what] = {"violations": int(np.count_nonzero((over > 0).any(axis=1))),
-                     "worst_excess": float(over[k, j]), "joint": plant.joint_names[j],
-                     "time": float(_state_times(run)[k]), "value": float(vals[k, j])}
-    return out
-
-
 def error_figures(run, plant, settle_time: float) -> dict:
     """Per-joint RMS and max |q_d - q|, the worst joint, and the max error after settle_time."""
     names = plant.joint_names
@@ -183,10 +180,12 @@ def error_figures(run, plant, settle_time: float) -> dict:
 
 
 def run_figures(run, plant, settle_time: float) -> dict:
-    """Everything the experiment reports of one run."""
-    lim = limit_excursions(run, plant)
-    return {**error_figures(run, plant, settle_time), "range_violations": lim["range"]["violations"],
-            "velocity_violations": lim["velocity"]["violations"], "limits": lim,
+    """Everything the experiment reports of one run (error figures and :func:`verify.metrics.joint_limit_figures`)."""
+    lim = joint_limit_figures(run, plant)
+    return {**error_figures(run, plant, settle_time),
+            "range_violations": lim["position"]["samples_outside"],
+            "velocity_violations": lim["velocity"]["samples_outside"],
+            "torque_violations": lim["torque"]["samples_outside"], "limits": lim,
             "peak_velocity_fraction": float((np.abs(run.x[:, plant.nq:]) / plant.v_max).max())}
 
 
@@ -198,24 +197,88 @@ def experiment_metrics(runs: dict, compared, plant, settle_time: float) -> dict:
     return out
 
 
-def limit_checks(runs: dict, plant) -> list:
-    """Joint range and velocity limits over the whole of every run (a violation fails the build)."""
+# ----------------------------------------------------------------------------
+# the joint-limit gate of every robot experiment (seed000, seed002, seed003, joint_tracking)
+
+#: check name and words of each limit kind of :func:`verify.metrics.joint_limit_figures`
+_LIMIT_WORDS = {"position": ("joint_range", "position", "range"),
+                "velocity": ("velocity_limit", "velocity", "velocity limit"),
+                "torque": ("torque_limit", "torque", "torque limit")}
+
+
+def limit_mode(opt: dict, where: str) -> tuple:
+    """``(mode, reason)`` from validated options holding :data:`LIMIT_OPTIONS` (OptionError on a bad pair)."""
+    mode, reason = opt.pop("joint_range"), opt.pop("joint_range_reason")
+    if mode == "report" and not (isinstance(reason, str) and reason.strip()):
+        raise OptionError(f"{where}: joint_range = 'report' needs joint_range_reason, a sentence saying which "
+                          "paper behaviour leaves the limits", "joint_range_reason")
+    if mode == "check" and reason is not None:
+        raise OptionError(f"{where}: joint_range_reason is given but joint_range = 'check' (the limits gate the "
+                          "build); remove the reason or set joint_range = 'report'", "joint_range_reason")
+    return mode, reason
+
+
+def _violation_text(unit: str, w: dict) -> str:
+    return (f"joint {w['joint']!r} from t = {w['first_time_s']:.4g} s, {w['samples']} samples, worst {unit} "
+            f"{w['worst_value']:.6g} at t = {w['worst_time_s']:.4g} s (limit [{w['limit'][0]:.6g}, "
+            f"{w['limit'][1]:.6g}])")
+
+
+def limit_checks(runs: dict, plant, *, mode: str = "check", reason: str | None = None) -> list:
+    """Joint range, velocity and torque limits over the whole of every run: one Check per kind and run.
+
+    A violation fails the build, unless ``mode == "report"`` (the design
+    file states it as a reproduced paper behaviour, ``reason``): then the
+    check passes and its figures say so and why.
+    """
     checks = []
     for label, run in runs.items():
-        lim = limit_excursions(run, plant)
-        for what, name, unit in (("range", "joint_range", "position"), ("velocity", "velocity_limit", "velocity")):
-            w = lim[what]
-            j = plant.joint_names.index(w["joint"])
-            bound = (f"range [{plant.q_min[j]:.6g}, {plant.q_max[j]:.6g}]" if what == "range"
-                     else f"limit {plant.v_max[j]:.6g}")
-            if w["violations"]:
-                figures = (f"{label}: {w['violations']} of {len(run.x)} states outside; worst: joint "
-                           f"{w['joint']!r} {unit} {w['value']:.6g} at t = {w['time']:.4g} s ({bound})")
+        figs = joint_limit_figures(run, plant)
+        for kind in JOINT_LIMIT_KINDS:
+            name, unit, bound = _LIMIT_WORDS[kind]
+            f = figs[kind]
+            if f["violations"]:
+                figures = (f"{label}: {f['samples_outside']} of {f['samples']} samples outside the {bound}: "
+                           + "; ".join(_violation_text(unit, w) for w in f["violations"]))
             else:
-                figures = (f"{label}: all {len(run.x)} states inside; closest: joint {w['joint']!r} {unit} "
-                           f"{w['value']:.6g} at t = {w['time']:.4g} s ({bound}, margin {-w['worst_excess']:.4g})")
-            checks.append(Check(f"{name} ({label})", w["violations"] == 0, figures))
+                c = f["closest"]
+                figures = (f"{label}: all {f['samples']} samples inside the {bound}; closest: joint {c['joint']!r} "
+                           f"{unit} {c['value']:.6g} at t = {c['time_s']:.4g} s (margin {c['margin']:.4g})")
+            passed = not f["violations"]
+            if mode == "report" and not passed:
+                figures = f"reported, not gated (design file: joint_range = 'report': {reason}) - " + figures
+                passed = True
+            checks.append(Check(f"{name} ({label})", passed, figures))
     return checks
+
+
+def limit_report_lines(figures_by_run: dict, *, mode: str = "check", reason: str | None = None) -> list:
+    """Markdown: the joint-limit figures of every run (label -> :func:`verify.metrics.joint_limit_figures`)."""
+    if not figures_by_run:
+        return []
+    lines = ["### Joint range, velocity and torque limits over the whole run", "",
+             "| run | limit | samples outside | violations (joint: first time, samples, worst value at time) | "
+             "closest approach | torque at its limit |", "|---|---|---|---|---|---|"]
+    for label, figs in figures_by_run.items():
+        for kind in JOINT_LIMIT_KINDS:
+            f = figs[kind]
+            viol = "; ".join(f"{w['joint']}: {w['first_time_s']:.3g} s, {w['samples']}, {w['worst_value']:.4g} "
+                             f"at {w['worst_time_s']:.3g} s" for w in f["violations"]) or "none"
+            c = f["closest"]
+            sat = ""
+            if kind == "torque":
+                sat = ("; ".join(f"{a['joint']}: {a['samples']} from {a['first_time_s']:.3g} s" for a in f["at_limit"])
+                       or "never") + f" (SATURATED flag: {f['saturated_samples']} samples)"
+            lines.append(f"| {label} | {_LIMIT_WORDS[kind][2]} | {f['samples_outside']} of {f['samples']} | {viol} | "
+                         f"{c['joint']} {c['value']:.4g} at {c['time_s']:.3g} s (margin {c['margin']:.3g}) | {sat} |")
+    lines.append("")
+    if mode == "report":
+        lines += [f"The limits are **reported, not gated** for this design (design file: joint_range = 'report'): "
+                  f"{reason}", ""]
+    else:
+        lines += ["A sample outside a limit in this design's own runs fails its build (checks joint_range, "
+                  "velocity_limit, torque_limit); the compared design's run is reported only.", ""]
+    return lines
 
 
 def error_bound_checks(runs: dict, plant, settle_time: float, bound) -> list:
@@ -240,8 +303,8 @@ def error_bound_checks(runs: dict, plant, settle_time: float, bound) -> list:
     return checks
 
 
-def report_lines(metrics: dict) -> list:
-    """A table per joint of the error figures of every run."""
+def report_lines(metrics: dict, *, mode: str = "check", reason: str | None = None) -> list:
+    """A table per joint of the error figures of every run, and the joint-limit table."""
     labels = [k for k, v in metrics.items() if isinstance(v, dict) and "rms_error" in v]
     if not labels:
         return []
@@ -254,9 +317,11 @@ def report_lines(metrics: dict) -> list:
     lines.append("")
     for k in labels:
         lines.append(f"- {k}: {metrics[k]['range_violations']} states outside the joint range, "
-                     f"{metrics[k]['velocity_violations']} above the velocity limits; peak speed "
+                     f"{metrics[k]['velocity_violations']} above the velocity limits, "
+                     f"{metrics[k]['torque_violations']} inputs above the torque limits; peak speed "
                      f"{metrics[k]['peak_velocity_fraction']:.3g} of the limit.")
-    return lines
+    lines.append("")
+    return lines + limit_report_lines({k: metrics[k]["limits"] for k in labels}, mode=mode, reason=reason)
 
 
 def plot_runs(runs: dict, compared, reference, plant, disturbance, out_dir) -> list:
@@ -316,6 +381,7 @@ def make(plant, law, design, *, reference, **options) -> Scenario:
         a duration past the reference's, a start state outside the range.
     """
     opt = OPTIONS.validate(options)
+    mode, reason = limit_mode(opt, "experiment 'joint_tracking'")
     check_robot_law(plant, law)
     if reference is None:
         raise ValueError("experiment 'joint_tracking' needs the design file's [reference] table (kind = "
@@ -340,13 +406,15 @@ def make(plant, law, design, *, reference, **options) -> Scenario:
         extra_metrics=lambda runs, compared: experiment_metrics(runs, compared, plant, settle),
         extra_plots=lambda runs, compared, out_dir: plot_runs(runs, compared, reference, plant, sim.disturbance,
                                                               out_dir),
-        extra_report=report_lines,
-        checks=lambda runs, metrics: limit_checks(runs, plant) + error_bound_checks(runs, plant, settle, bound),
+        extra_report=partial(report_lines, mode=mode, reason=reason),
+        checks=lambda runs, metrics: (limit_checks(runs, plant, mode=mode, reason=reason)
+                                      + error_bound_checks(runs, plant, settle, bound)),
         variant_metrics=lambda run: run_figures(run, plant, settle),
         notes=reference.notes + (
             f"Plant {plant.name} ({n} joints), integrated by RK4 with {opt['substeps']} substeps per "
             f"{law.period * 1e3:g} ms controller period (zero-order hold); start at q_d(0) + "
             f"{np.round(offset, 4).tolist()} with v_d(0); {dist_text}.",
-            "Checks: every state inside the URDF joint range and velocity limits"
+            "Checks: every state inside the URDF joint range and velocity limits, every input inside the torque "
+            "limits" + (" (reported, not gated: " + reason + ")" if mode == "report" else "")
             + (f"; |q_d - q| below {np.round(bound, 6).tolist()} after {settle:g} s." if bound is not None else "."),
         ))

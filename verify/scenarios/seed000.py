@@ -35,9 +35,10 @@ from synth.laws import hinf_block
 from synth.options import REQUIRED, Option, OptionError, Schema
 from synth.solvers import game_riccati
 
-from ..metrics import mse_over_time, rise_time, running_mse, settling_time
+from ..metrics import joint_limit_figures, mse_over_time, rise_time, running_mse, settling_time
 from ..plant_sim import RobotSimulator
 from .base import Scenario
+from .joint_tracking import LIMIT_OPTIONS, limit_checks, limit_mode, limit_report_lines
 
 # ----------------------------------------------------------------------------
 # the paper's printed numbers
@@ -82,6 +83,7 @@ OPTIONS = Schema(
     Option("steady_from", 5.0, "s", "section6: start of the window of the steady-state rejection figures "
            "(ours)", low=0.0),
     Option("compiled", False, "-", "compile the plant integrator with gcc (faster long runs)", kind="bool"),
+    *LIMIT_OPTIONS,
 )
 
 
@@ -135,6 +137,22 @@ def comparison_figures(t, err, *, band, steady_from):
         "steady_rms_error_rad": np.sqrt((err[steady] ** 2).mean(axis=0)).tolist() if has_steady else None,
         "steady_max_abs_error_rad": np.abs(err[steady]).max(axis=0).tolist() if has_steady else None,
     }
+
+
+# ----------------------------------------------------------------------------
+# the joint limits of every run (both experiments)
+
+def limit_metrics(runs, compared, plant) -> dict:
+    """``joint_limits``: :func:`verify.metrics.joint_limit_figures` of every run and of the compared one."""
+    figs = {label: joint_limit_figures(tr, plant) for label, tr in runs.items()}
+    if compared is not None:
+        figs[f"compared {compared.design_name}"] = joint_limit_figures(compared.trajectory, plant)
+    return {"joint_limits": figs}
+
+
+def limits_report(sm, *, mode, reason) -> list[str]:
+    """The joint-limit table of the report."""
+    return limit_report_lines(sm.get("joint_limits", {}), mode=mode, reason=reason)
 
 
 # ----------------------------------------------------------------------------
@@ -228,16 +246,18 @@ def section6_claim(figures: dict) -> dict:
     }
 
 
-def section6_metrics(runs, compared, *, law, design, band, steady_from) -> dict:
+def section6_metrics(runs, compared, *, plant, law, design, band, steady_from) -> dict:
     """Figures of this design's numpy run and of the compared design's run, the claim, the gains."""
     mine, other = section6_labels(law, compared)
-    figures = {mine: comparison_figures(runs["numpy"].t, runs["numpy"].error, band=band, steady_from=steady_from)}
+    own = _own_run(runs)
+    figures = {mine: comparison_figures(own.t, own.error, band=band, steady_from=steady_from)}
     if compared is not None:
         tr = compared.trajectory
         figures[other] = comparison_figures(tr.t, tr.error, band=band, steady_from=steady_from)
     out = {f"{name}_{k}": v for name, figs in figures.items() for k, v in figs.items()}
     out.update(section6_claim(figures))
     out.update(printed_gain_metrics(design))
+    out.update(limit_metrics(runs, compared, plant))
     return out
 
 
@@ -275,10 +295,10 @@ def section6_plots(runs, compared, out_dir, *, law, qd) -> list[str]:
     return ["mse.png", "positions_comparison.png"]
 
 
-def section6_report(sm, *, steady_from) -> list[str]:
+def section6_report(sm, *, steady_from, mode, reason) -> list[str]:
     """The claim of Sec. 6 answered from the Block Control side (whichever design this report is for)."""
     if "section6_claim_faster" not in sm:
-        return printed_gain_report(sm)
+        return printed_gain_report(sm) + limits_report(sm, mode=mode, reason=reason)
     blk, cont = "hinf_block", sm["section6_claim_compared_with"]
 
     def secs(name):
@@ -304,10 +324,10 @@ def section6_report(sm, *, steady_from) -> list[str]:
         "The comparison law's gains are ours (synth/laws/hinf_continuous.py), so these answers hold for them; "
         "they describe the paper's claim and do not fail the build.",
         "",
-    ] + printed_gain_report(sm)
+    ] + printed_gain_report(sm) + limits_report(sm, mode=mode, reason=reason)
 
 
-def section6(plant, law, design, *, reference, duration, substeps, settle_band, steady_from, compiled):
+def section6(plant, law, design, *, reference, duration, substeps, settle_band, steady_from, compiled, mode, reason):
     """The Section 6 scenario: 3-DOF arm, constant reference, sinusoidal disturbance."""
     n = plant.nq
     if n != len(SECTION6_REFERENCE):
@@ -336,13 +356,25 @@ def section6(plant, law, design, *, reference, duration, substeps, settle_band, 
         desired=partial(_constant, qd), output=partial(_joint_positions, n),
         output_names=tuple(f"{j} (rad)" for j in plant.joint_names),
         disturbance=partial(_numpy_disturbance, section6_disturbance),
-        extra_metrics=partial(section6_metrics, law=law, design=design, band=settle_band, steady_from=steady_from),
+        extra_metrics=partial(section6_metrics, plant=plant, law=law, design=design, band=settle_band,
+                              steady_from=steady_from),
         extra_plots=partial(section6_plots, law=law, qd=qd),
-        extra_report=partial(section6_report, steady_from=steady_from), notes=notes)
+        extra_report=partial(section6_report, steady_from=steady_from, mode=mode, reason=reason),
+        checks=partial(_limit_checks, plant=plant, mode=mode, reason=reason), notes=notes)
 
 
 def _constant(value, t):
     return value
+
+
+def _own_run(runs):
+    """The run the figures describe: the numpy one, or the only one given (e.g. the measured loop's)."""
+    return runs["numpy"] if "numpy" in runs else next(iter(runs.values()))
+
+
+def _limit_checks(runs, scenario_metrics, *, plant, mode, reason):
+    """Joint range, velocity and torque limits of this design's runs (a violation fails the build)."""
+    return limit_checks(runs, plant, mode=mode, reason=reason)
 
 
 def _joint_positions(n, x):
@@ -360,16 +392,22 @@ def section5_windows(duration):
             f"push2_{a2:g}_{b2:g}s": (a2, b2), f"free_{b2:g}s_end": (b2, duration)}
 
 
-def section5_metrics(runs, compared, *, design, duration) -> dict:
+def section5_metrics(runs, compared, *, plant, design, duration) -> dict:
     """RMS joint error in each push / free window (Sec. 5, Fig. 4) and the printed gains."""
-    tr = runs["numpy"]
+    tr = _own_run(runs)
     out = {}
     for lab, (a, b) in section5_windows(duration).items():
         m = (tr.t >= a) & (tr.t < b)
         if np.any(m):
             out[f"rms_error_{lab}_rad"] = np.sqrt((tr.error[m] ** 2).mean(axis=0)).tolist()
     out.update(printed_gain_metrics(design))
+    out.update(limit_metrics(runs, compared, plant))
     return out
+
+
+def section5_report(sm, *, mode, reason) -> list[str]:
+    """The printed gains and the joint-limit table (Section 5)."""
+    return printed_gain_report(sm) + limits_report(sm, mode=mode, reason=reason)
 
 
 def section5_plots(runs, compared, out_dir, *, joint_names) -> list[str]:
@@ -405,7 +443,7 @@ def _desired_positions(reference, t):
     return reference.sample(t)[0]
 
 
-def section5(plant, law, design, *, reference, duration, substeps, compiled):
+def section5(plant, law, design, *, reference, duration, substeps, compiled, mode, reason):
     """The Section 5 scenario: 6-DOF biped on the design file's walking reference under the printed push."""
     n = plant.nq
     if n != len(SECTION5_DISTURBANCE):
@@ -432,9 +470,10 @@ def section5(plant, law, design, *, reference, duration, substeps, compiled):
         desired=partial(_desired_positions, reference), output=partial(_joint_positions, n),
         output_names=tuple(f"{j} (rad)" for j in plant.joint_names),
         disturbance=partial(_numpy_disturbance, section5_disturbance),
-        extra_metrics=partial(section5_metrics, design=design, duration=duration),
+        extra_metrics=partial(section5_metrics, plant=plant, design=design, duration=duration),
         extra_plots=partial(section5_plots, joint_names=tuple(plant.joint_names)),
-        extra_report=printed_gain_report, notes=notes)
+        extra_report=partial(section5_report, mode=mode, reason=reason),
+        checks=partial(_limit_checks, plant=plant, mode=mode, reason=reason), notes=notes)
 
 
 # ----------------------------------------------------------------------------
@@ -464,6 +503,7 @@ def make(plant, law, design, *, reference, **options) -> Scenario:
         The plant or the reference does not fit the experiment.
     """
     opt = OPTIONS.validate(options)
+    opt["mode"], opt["reason"] = limit_mode(opt, "experiment 'seed000'")
     experiment = opt.pop("experiment")
     if experiment == "section5":
         given = sorted(set(options) & set(SECTION6_ONLY))

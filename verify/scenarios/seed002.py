@@ -7,8 +7,9 @@ The robot starts at rest at the circle's first point (our choice: the
 velocity error at t = 0 is the whole desired velocity, which exercises the
 transient the paper's stability bounds are about). Figures: the tool's
 Cartesian error on the path (Pinocchio forward kinematics); checks: the
-joint range and velocity limits of both runs
-(:func:`verify.scenarios.joint_tracking.limit_checks`).
+joint range, velocity and torque limits of both runs over the whole run
+(:func:`verify.scenarios.joint_tracking.limit_checks`), reported with the
+time and joint of every violation.
 """
 
 from __future__ import annotations
@@ -21,7 +22,8 @@ from synth.options import Option, Schema
 
 from ..plant_sim import RobotSimulator
 from .base import Scenario
-from .joint_tracking import check_robot_law, limit_checks
+from ..metrics import joint_limit_figures
+from .joint_tracking import LIMIT_OPTIONS, check_robot_law, limit_checks, limit_mode, limit_report_lines
 
 #: options of the ``[scenario]`` table
 OPTIONS = Schema(
@@ -30,6 +32,7 @@ OPTIONS = Schema(
            low=1, high=1000),
     Option("duration", None, "s", "simulated time (default: the reference's duration)", low=0.0, low_open=True),
     Option("tool_frame", "tool", "-", "URDF frame whose path is compared with the circle", kind="any"),
+    *LIMIT_OPTIONS,
 )
 
 
@@ -49,15 +52,17 @@ def cartesian_errors(run, dyn, n: int, tool_frame: str) -> dict:
             "cartesian_error_max_second_half_m": float(err[half:].max())}
 
 
-def circle_metrics(runs: dict, compared, dyn, n: int, tool_frame: str) -> dict:
-    """Cartesian figures of every run (and of the compared design's run), keyed ``<label>_<figure>``."""
+def circle_metrics(runs: dict, compared, dyn, plant, tool_frame: str) -> dict:
+    """Cartesian figures of every run (and of the compared design's run), keyed ``<label>_<figure>``, and the
+    joint-limit figures of each under ``joint_limits``."""
     labelled = dict(runs)
     if compared is not None:
         labelled[f"compared_{compared.design_name}"] = compared.trajectory
-    out = {}
+    out = {"joint_limits": {}}
     for label, run in labelled.items():
         key = label.replace(" ", "_")
-        out.update({f"{key}_{k}": v for k, v in cartesian_errors(run, dyn, n, tool_frame).items()})
+        out.update({f"{key}_{k}": v for k, v in cartesian_errors(run, dyn, plant.nq, tool_frame).items()})
+        out["joint_limits"][key] = joint_limit_figures(run, plant)
     return out
 
 
@@ -105,6 +110,7 @@ def make(plant, law, design, *, reference, **options) -> Scenario:
         robot-law convention, a duration past the reference's.
     """
     opt = OPTIONS.validate(options)
+    mode, reason = limit_mode(opt, "experiment 'circle'")
     check_robot_law(plant, law)
     if reference is None:
         raise ValueError("experiment 'circle' needs the design file's [reference] table (kind = \"circle\")")
@@ -124,10 +130,11 @@ def make(plant, law, design, *, reference, **options) -> Scenario:
         x0=np.concatenate([q0, np.zeros(n)]), reference=reference.r, simulator=sim,
         desired=lambda t: reference.sample(t)[0], output=lambda x: x[:n],
         output_names=tuple(f"{j} (rad)" for j in plant.joint_names),
-        extra_metrics=lambda runs, compared: circle_metrics(runs, compared, dyn, n, tool_frame),
+        extra_metrics=lambda runs, compared: circle_metrics(runs, compared, dyn, plant, tool_frame),
+        extra_report=lambda sm: limit_report_lines(sm.get("joint_limits", {}), mode=mode, reason=reason),
         extra_plots=lambda runs, compared, out_dir: plot_path(runs, compared, reference, dyn, n, tool_frame,
                                                               out_dir),
-        checks=lambda runs, metrics: limit_checks(runs, plant),
+        checks=lambda runs, metrics: limit_checks(runs, plant, mode=mode, reason=reason),
         variant_metrics=lambda run: cartesian_errors(run, dyn, n, tool_frame),
         notes=reference.notes + (
             f"Plant: continuous-time model integrated by RK4 with {opt['substeps']} substeps per "

@@ -18,7 +18,9 @@ file's ``compare_with``: the pipeline builds that design from its own file
 and runs it in this scenario (``compared``).
 
 What is checked (a failure fails the build): no sample of q outside
-``[q_min, q_max]`` (``joint_range``), and for a BLF design the barrier set
+``[q_min, q_max]``, of |v| above v_max or of |u| above tau_max over the whole
+run (``joint_range``, ``velocity_limit``, ``torque_limit``:
+:func:`verify.scenarios.joint_tracking.limit_checks`), and for a BLF design the barrier set
 never left (margin ``1 - ||Delta||_P^2 / (2 x+) > 0`` at every sample) with a
 finite adaptive gain (``barrier_set``). What is only reported: Table II
 beside ours and whether the paper's ordering (PID smaller error, BLF smaller
@@ -34,8 +36,10 @@ import numpy as np
 from synth.laws.blf import BLFDesign, barrier_margin, barrier_z
 from synth.options import Option, OptionError, Schema
 
+from ..metrics import joint_limit_figures
 from ..plant_sim import RobotSimulator
 from .base import Check, Scenario
+from .joint_tracking import LIMIT_OPTIONS, limit_checks, limit_mode, limit_report_lines
 
 OPTIONS = Schema(
     "experiment 'seed003_gait'",
@@ -50,6 +54,7 @@ OPTIONS = Schema(
     Option("compiled", True, "-",
            "compile the plant integrator with gcc (ours; at 10 us steps the uncompiled one is ~100x slower)",
            kind="bool"),
+    *LIMIT_OPTIONS,
 )
 
 #: Table II of seed 003 (units not stated in the seed): index -> (BLF, PID)
@@ -175,6 +180,7 @@ def make(plant, law, design, *, reference, **options) -> Scenario:
         barrier set (names the key).
     """
     opt = OPTIONS.validate(options)
+    mode, reason = limit_mode(opt, "experiment 'seed003_gait'")
     if reference is None:
         raise OptionError("experiment 'seed003_gait' needs the design file's [reference] table "
                           "(kind = \"walking\", duration = 50.0)", "reference")
@@ -192,8 +198,8 @@ def make(plant, law, design, *, reference, **options) -> Scenario:
         output_names=tuple(f"{j} (rad)" for j in plant.joint_names),
         extra_metrics=partial(extra_metrics, **parts),
         extra_plots=partial(extra_plots, **parts),
-        extra_report=extra_report,
-        checks=checks,
+        extra_report=partial(extra_report, mode=mode, reason=reason),
+        checks=partial(checks, plant=plant, mode=mode, reason=reason),
         notes=scenario_notes(reference, opt["rk4_step"], substeps, law.period, opt["q0_offset"]))
 
 
@@ -213,20 +219,6 @@ def table_ii(traj, joints: dict) -> dict:
         out[f"J_e_{name}"] = float(np.sum(e[:, j] ** 2) * T)
         out[f"J_c_{name}"] = float(np.sum(u[:, j] ** 2) * T)
     return out
-
-
-def joint_range_figures(traj, plant) -> dict:
-    """Samples of q (every plant state of the run) outside [q_min, q_max] and the worst excursion."""
-    q = traj.x[:, :plant.nq]
-    lo, hi = np.asarray(plant.q_min, float), np.asarray(plant.q_max, float)
-    over = np.maximum(q - hi, lo - q)  # > 0 outside, per joint
-    k, j = np.unravel_index(int(np.argmax(over)), over.shape)
-    room = np.min(-over, axis=0)  # per joint: smallest distance inside (< 0: outside)
-    return {"samples_outside": int(np.count_nonzero(np.any(over > 0, axis=1))),
-            "samples": int(q.shape[0]),
-            "worst_joint": plant.joint_names[j], "worst_t": float(k * traj.period),
-            "worst_excursion_deg": float(np.degrees(over[k, j])),
-            "room_deg": np.round(np.degrees(room), 4).tolist()}
 
 
 def adaptive_gain(law, traj) -> np.ndarray:
@@ -298,7 +290,7 @@ def extra_metrics(runs, compared, *, plant, law, design, joints) -> dict:
 
     Keys: ``own_family``; ``compared`` (design, family or None);
     ``table_ii`` (run label or ``"compared"`` -> indices); ``table_ii_paper``;
-    ``joint_range`` (label or ``"compared"`` -> figures); ``barrier`` (run
+    ``joint_range`` (label or ``"compared"`` -> :func:`verify.metrics.joint_limit_figures`); ``barrier`` (run
     label -> figures, for a BLF design: what :func:`checks` reads) and
     ``barrier_compared`` (the compared design's, when it is BLF: reported
     only); ``comparison`` (ratios against the paper's, or None).
@@ -309,13 +301,13 @@ def extra_metrics(runs, compared, *, plant, law, design, joints) -> dict:
            "comparison": None}
     for label, traj in runs.items():
         out["table_ii"][label] = table_ii(traj, joints)
-        out["joint_range"][label] = joint_range_figures(traj, plant)
+        out["joint_range"][label] = joint_limit_figures(traj, plant)
         if isinstance(design, BLFDesign):
             out["barrier"][label] = barrier_figures(traj, law, design)
     if compared is not None:
         out["compared"] = {"design": compared.design_name, "family": compared.family}
         out["table_ii"]["compared"] = table_ii(compared.trajectory, joints)
-        out["joint_range"]["compared"] = joint_range_figures(compared.trajectory, plant)
+        out["joint_range"]["compared"] = joint_limit_figures(compared.trajectory, plant)
         if isinstance(compared.design, BLFDesign):
             out["barrier_compared"] = barrier_figures(compared.trajectory, compared.law, compared.design)
         own = out["table_ii"].get("numpy", next(iter(out["table_ii"].values())))
@@ -327,21 +319,14 @@ def _fmt_run(label: str) -> str:
     return {"numpy": "numpy", "generated_c": "generated C", "compared": "compared design"}.get(label, label)
 
 
-def checks(runs, scenario_metrics) -> list:
-    """``joint_range`` (every run) and, for a BLF design, ``barrier_set``: failures fail the build.
+def checks(runs, scenario_metrics, *, plant, mode="check", reason=None) -> list:
+    """Joint range, velocity and torque limits (every run) and, for a BLF design, ``barrier_set``.
 
-    Reads the figures :func:`extra_metrics` computed for ``runs``.
+    Failures fail the build (the limits only reported when the design file
+    says ``joint_range = "report"``). Reads the barrier figures
+    :func:`extra_metrics` computed for ``runs``.
     """
-    out = []
-    jr = scenario_metrics["joint_range"]
-    parts, ok = [], True
-    for label in runs:
-        f = jr[label]
-        ok &= f["samples_outside"] == 0
-        parts.append(f"{_fmt_run(label)}: {f['samples_outside']} of {f['samples']} samples outside "
-                     + (f"(worst {f['worst_joint']} by {f['worst_excursion_deg']:.3g} deg at t = {f['worst_t']:.3f} s)"
-                        if f["samples_outside"] else f"(closest approach {min(f['room_deg']):.3g} deg)"))
-    out.append(Check("joint_range", bool(ok), "q in [q_min, q_max] at every sample: " + "; ".join(parts)))
+    out = limit_checks(runs, plant, mode=mode, reason=reason)
     br = scenario_metrics["barrier"]
     if br:
         parts, ok = [], True
@@ -357,7 +342,7 @@ def checks(runs, scenario_metrics) -> list:
     return out
 
 
-def extra_report(scenario_metrics) -> list:
+def extra_report(scenario_metrics, *, mode="check", reason=None) -> list:
     """Table II (seed 003) beside ours, the paper's ordering, the barrier and range figures."""
     sm = scenario_metrics
     own_fam = sm["own_family"]
@@ -403,9 +388,8 @@ def extra_report(scenario_metrics) -> list:
                      f"{f['samples_outside']}, z clipped at {f['samples_clipped']} samples; max |K(t)| entry "
                      f"{f['adaptive_gain_max_abs']:.6g}, largest relative change of K(t) from K* "
                      f"{f['adaptive_gain_max_rel_change']:.3g}.")
-    for label, f in sm["joint_range"].items():
-        lines.append(f"- Joint range ({_fmt_run(label)}): {f['samples_outside']} samples outside; closest approach "
-                     f"per joint {f['room_deg']} deg.")
+    lines.append("")
+    lines += limit_report_lines({_fmt_run(k): v for k, v in sm["joint_range"].items()}, mode=mode, reason=reason)
     return lines
 
 
@@ -462,5 +446,5 @@ def extra_plots(runs, compared, out_dir, *, plant, law, design, joints) -> list:
 
 
 __all__ = ["OPTIONS", "PAPER_RATIOS_TEXT", "PAPER_TABLE_II", "TABLE_II_JOINTS", "adaptive_gain", "barrier_figures",
-           "checks", "comparison", "extra_metrics", "extra_plots", "extra_report", "joint_range_figures", "make",
+           "checks", "comparison", "extra_metrics", "extra_plots", "extra_report", "make",
            "table_ii"]
