@@ -21,6 +21,7 @@ FAMILIES = {
     "pd_feedforward": "synth.laws.pd_feedforward",
     "hinf_block": "synth.laws.hinf_block",  # seed 000 eqs. (7)-(18)
     "hinf_continuous": "synth.laws.hinf_continuous",  # seed 000 Sec. 6 comparison (stand-in law)
+    "hinf_pd_gravity": "synth.laws.hinf_pd_gravity",  # seed 000 Sec. 6 cited comparison (Chavez-Guzman 2015 form)
     "preview": "synth.laws.preview",  # seed 001 eqs. (7)-(9)
     "lmi_output_feedback": "synth.laws.lmi_output_feedback",  # seed 001 eqs. (10)-(29)
 }

@@ -53,6 +53,15 @@ def test_structural_errors_name_file_table_and_key(tmp_path, old, new, words):
     assert words in str(exc.value) and str(p) in str(exc.value)
 
 
+def test_compare_with_is_a_name_or_a_list_of_distinct_names(tmp_path):
+    assert df.load(_write(tmp_path, 'compare_with = ["a", "b"]\n' + BASE))["compare_with"] == ["a", "b"]
+    for bad in ('[]', '["a", "a"]', '["a", 1]', '[""]'):
+        with pytest.raises(df.DesignFileError, match="compare_with must be a design name or a list"):
+            df.load(_write(tmp_path, f"compare_with = {bad}\n" + BASE))
+    with pytest.raises(df.DesignFileError, match="compare_with"):
+        df.load(_write(tmp_path, "compare_with = 3\n" + BASE))
+
+
 def test_not_utf8_and_not_toml(tmp_path):
     p = tmp_path / "latin1.toml"
     p.write_bytes(BASE.replace('"t"', '"caf\xe9"').encode("latin-1"))

@@ -223,6 +223,10 @@ def test_compare_with_a_missing_or_foreign_design(tmp_path):
     p.write_text('compare_with = "ct"\n' + (DESIGNS / "arm2_pdff.toml").read_text())
     with pytest.raises(ValueError, match="another plant or signal layout"):
         build(p, tmp_path / "out", duration=0.1)
+    # in a list, each design is checked the same way
+    p.write_text('compare_with = ["arm2_pdff", "nope"]\n' + (DESIGNS / "arm2_pdff.toml").read_text())
+    with pytest.raises(ValueError, match="compare_with = 'nope': no design file"):
+        build(p, tmp_path / "out", duration=0.1)
 
 
 def test_variants_are_built_and_tabulated(tmp_path):

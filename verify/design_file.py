@@ -3,7 +3,7 @@
 A design file (``designs/<name>.toml``) declares one experiment::
 
     title = "..."
-    compare_with = "other_design"      # optional: a design file in the same folder, run in this scenario
+    compare_with = "other_design"      # optional: a design file in the same folder (or a list), run in this scenario
     [plant]      robot = "arm2" | urdf = "path.urdf";  [plant.options]
     [reference]  kind = "circle", ...                   # optional: r(t), synth.references.KINDS
     [law]        family = "...", rate_hz = 1000.0;      [law.options]
@@ -139,7 +139,13 @@ def validate(cfg: dict, path) -> dict:
     if "title" in cfg and not isinstance(cfg["title"], str):
         raise DesignFileError(f"{path}: title must be a string")
     if "compare_with" in cfg:
-        _need_str(cfg, "compare_with", f"{path}:")
+        cw = cfg["compare_with"]
+        if isinstance(cw, list):  # several designs: the first is `compared`, the rest `compared.others`
+            if not cw or not all(isinstance(c, str) and c for c in cw) or len(set(cw)) != len(cw):
+                raise DesignFileError(f"{path}: compare_with must be a design name or a list of distinct design "
+                                  f"names, got {cw!r}")
+        else:
+            _need_str(cfg, "compare_with", f"{path}:")
     plant = _need_table(cfg, "plant", path)
     _check_keys(plant, "plant", path)
     if ("robot" in plant) == ("urdf" in plant):

@@ -28,7 +28,7 @@ import shutil
 import sys
 import tempfile
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -220,10 +220,20 @@ def _json_safe(obj):
 
 
 def compared_run(st: Stages, *, duration: float | None = None) -> Compared | None:
-    """The design named by ``compare_with``, built from its own file and run in this scenario."""
-    other = st.cfg.get("compare_with")
-    if other is None:
+    """The design named by ``compare_with``, built from its own file and run in this scenario.
+
+    A list of names gives the first as the Compared and the rest, each built
+    and run the same way, as its ``others``.
+    """
+    names = st.cfg.get("compare_with")
+    if names is None:
         return None
+    first, *rest = [names] if isinstance(names, str) else names
+    return replace(_compared_one(st, first, duration),
+                   others=tuple(_compared_one(st, other, duration) for other in rest))
+
+
+def _compared_one(st: Stages, other: str, duration: float | None) -> Compared:
     opath = st.path.parent / f"{other}.toml"
     if not opath.is_file():
         raise design_file.DesignFileError(f"{st.path}: compare_with = {other!r}: no design file {opath}")

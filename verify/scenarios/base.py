@@ -50,6 +50,9 @@ class Compared:
         Its Law and design (built from its own design file).
     trajectory : verify.closed_loop.Trajectory
         Its numpy implementation in the loop of this scenario.
+    others : tuple of Compared
+        The further designs when ``compare_with`` is a list (this one is
+        the list's first); empty otherwise.
     """
 
     design_name: str
@@ -57,6 +60,7 @@ class Compared:
     law: object
     design: object
     trajectory: object
+    others: tuple = ()
 
 
 @dataclass(frozen=True, eq=False)

@@ -33,6 +33,7 @@ import numpy as np
 
 from synth.laws import hinf_block
 from synth.options import REQUIRED, Option, OptionError, Schema
+from synth.references.joint_space import min_jerk
 from synth.solvers import game_riccati
 
 from ..metrics import joint_limit_figures, mse_over_time, rise_time, running_mse, settling_time
@@ -64,8 +65,8 @@ SECTION5_DISTURBANCE = np.array([0.1, 0.2, 0.3, 0.3, 0.2, 0.1])
 SECTION5_PUSH_WINDOWS = ((0.0, 5.0), (10.0, 15.0))
 
 EXPERIMENTS = ("section6", "section5")
-#: options that only the Section 6 figures use
-SECTION6_ONLY = ("settle_band", "steady_from")
+#: options that only the Section 6 experiment uses
+SECTION6_ONLY = ("settle_band", "steady_from", "reference_ramp")
 #: Section 6 duration when the design file gives none (ours: the error has
 #: settled well before, and the paper's Fig. 9 spans ~10 s)
 SECTION6_DURATION = 10.0
@@ -82,6 +83,9 @@ OPTIONS = Schema(
            "band (ours)", low=0.0, low_open=True),
     Option("steady_from", 5.0, "s", "section6: start of the window of the steady-state rejection figures "
            "(ours)", low=0.0),
+    Option("reference_ramp", 1.0, "s", "section6: the law's command goes from q(0) to the paper's constant "
+           "reference along a rest-to-rest quintic over this time, then holds it (ours: seed 000 gives no start "
+           "state; 0 = the bare step from q(0) = 0, which saturates tau and leaves the joint range)", low=0.0),
     Option("compiled", False, "-", "compile the plant integrator with gcc (faster long runs)", kind="bool"),
     *LIMIT_OPTIONS,
 )
@@ -142,11 +146,16 @@ def comparison_figures(t, err, *, band, steady_from):
 # ----------------------------------------------------------------------------
 # the joint limits of every run (both experiments)
 
+def compared_designs(compared) -> list:
+    """Every compared design: the first of ``compare_with`` and the further ones (``Compared.others``)."""
+    return [] if compared is None else [compared, *getattr(compared, "others", ())]
+
+
 def limit_metrics(runs, compared, plant) -> dict:
-    """``joint_limits``: :func:`verify.metrics.joint_limit_figures` of every run and of the compared one."""
+    """``joint_limits``: :func:`verify.metrics.joint_limit_figures` of every run and of each compared one."""
     figs = {label: joint_limit_figures(tr, plant) for label, tr in runs.items()}
-    if compared is not None:
-        figs[f"compared {compared.design_name}"] = joint_limit_figures(compared.trajectory, plant)
+    for c in compared_designs(compared):
+        figs[f"compared {c.design_name}"] = joint_limit_figures(c.trajectory, plant)
     return {"joint_limits": figs}
 
 
@@ -203,12 +212,14 @@ def _fmt(v, spec=".4g"):
 # Section 6: constant reference, sinusoidal disturbance, the comparison
 
 
-def section6_labels(law, compared):
-    """Labels of this design's run and of the compared one (law names, or the design name on a tie)."""
-    if compared is None:
-        return law.name, None
-    other = compared.law.name if compared.law.name != law.name else compared.design_name
-    return law.name, other
+def section6_labels(law, compared) -> tuple:
+    """Label of this design's run and of each compared one (law names; the design name where a name repeats)."""
+    mine, others, seen = law.name, [], {law.name}
+    for c in compared_designs(compared):
+        label = c.law.name if c.law.name not in seen else c.design_name
+        seen.add(label)
+        others.append(label)
+    return mine, others
 
 
 def _never_is_slow(x):
@@ -217,58 +228,63 @@ def _never_is_slow(x):
     return np.inf if np.isnan(x) else x
 
 
-def section6_claim(figures: dict) -> dict:
-    """Seed 000 Sec. 6's claim (Block Control faster, better rejection, lower MSE), answered.
+#: the law whose claim seed 000 Section 6 makes
+CLAIMANT = "hinf_block"
+
+
+def section6_claim(block: dict, other: dict) -> dict:
+    """Seed 000 Sec. 6's claim (Block Control faster, better rejection, lower MSE) against one other law.
 
     Parameters
     ----------
-    figures : dict
-        Label -> :func:`comparison_figures`; exactly one label must be
-        ``"hinf_block"`` and one other, else there is no claim to answer.
+    block, other : dict
+        :func:`comparison_figures` of the Block Control run and of the other law's run.
 
     Returns
     -------
     dict
-        ``section6_claim_*`` metrics (empty when not applicable). They
-        describe the paper's claim; none is a verification check.
+        ``faster``, ``better_rejection`` (None without a steady-state
+        window), ``lower_mse``. They describe the paper's claim; none is a
+        verification check.
     """
-    if "hinf_block" not in figures or len(figures) != 2:
-        return {}
-    other = next(k for k in figures if k != "hinf_block")
-    a, b = figures["hinf_block"], figures[other]
+    a, b = block, other
     better = (None if a["steady_rms_error_rad"] is None or b["steady_rms_error_rad"] is None
               else bool(max(a["steady_rms_error_rad"]) < max(b["steady_rms_error_rad"])))
-    return {
-        "section6_claim_compared_with": other,
-        "section6_claim_faster": bool(_never_is_slow(a["rise_time_10pct_s"]) < _never_is_slow(b["rise_time_10pct_s"])),
-        "section6_claim_better_rejection": better,
-        "section6_claim_lower_mse": bool(a["mse_final"] < b["mse_final"]),
-    }
+    return {"faster": bool(_never_is_slow(a["rise_time_10pct_s"]) < _never_is_slow(b["rise_time_10pct_s"])),
+            "better_rejection": better,
+            "lower_mse": bool(a["mse_final"] < b["mse_final"])}
+
+
+def section6_claims(figures: dict) -> dict:
+    """``section6_claims``: other law label -> :func:`section6_claim`, when one run is the Block Control law's."""
+    if CLAIMANT not in figures or len(figures) < 2:
+        return {}
+    return {"section6_claims": {k: section6_claim(figures[CLAIMANT], f) for k, f in figures.items() if k != CLAIMANT}}
 
 
 def section6_metrics(runs, compared, *, plant, law, design, band, steady_from) -> dict:
-    """Figures of this design's numpy run and of the compared design's run, the claim, the gains."""
-    mine, other = section6_labels(law, compared)
+    """Figures of this design's numpy run and of each compared design's run, the claims, the gains, the limits."""
+    mine, others = section6_labels(law, compared)
     own = _own_run(runs)
     figures = {mine: comparison_figures(own.t, own.error, band=band, steady_from=steady_from)}
-    if compared is not None:
-        tr = compared.trajectory
-        figures[other] = comparison_figures(tr.t, tr.error, band=band, steady_from=steady_from)
+    for label, c in zip(others, compared_designs(compared)):
+        figures[label] = comparison_figures(c.trajectory.t, c.trajectory.error, band=band, steady_from=steady_from)
     out = {f"{name}_{k}": v for name, figs in figures.items() for k, v in figs.items()}
-    out.update(section6_claim(figures))
+    out["section6_laws"] = {label: (c.design_name, c.family) for label, c in zip(others, compared_designs(compared))}
+    out.update(section6_claims(figures))
     out.update(printed_gain_metrics(design))
     out.update(limit_metrics(runs, compared, plant))
     return out
 
 
 def section6_plots(runs, compared, out_dir, *, law, qd) -> list[str]:
-    """Running MSE (Fig. 9) and joint positions (Fig. 8) of this design's runs and the compared one."""
+    """Running MSE (Fig. 9) and joint positions (Fig. 8) of this design's runs and the compared ones."""
     import matplotlib.pyplot as plt
 
-    mine, other = section6_labels(law, compared)
+    mine, others = section6_labels(law, compared)
     curves = {f"{mine} ({lab})": tr for lab, tr in runs.items()}
-    if compared is not None:
-        curves[f"{other} ({compared.design_name}, numpy)"] = compared.trajectory
+    for label, c in zip(others, compared_designs(compared)):
+        curves[f"{label} ({c.design_name}, numpy)"] = c.trajectory
     fig, ax = plt.subplots(figsize=(6, 3.5))
     for lab, tr in curves.items():
         ax.semilogy(tr.t, mse_over_time(tr), label=lab, lw=1)
@@ -280,11 +296,13 @@ def section6_plots(runs, compared, out_dir, *, law, qd) -> list[str]:
     fig.savefig(out_dir / "mse.png", dpi=110)
     plt.close(fig)
     n = len(qd)
+    first = next(iter(runs.values()))
     fig, axs = plt.subplots(n, 1, figsize=(6, 2.0 * n), sharex=True)
     for i in range(n):
         for lab, tr in curves.items():
             axs[i].plot(tr.t, tr.output[:, i], lw=1, label=lab)
-        axs[i].axhline(qd[i], color="k", ls="--", lw=0.8, label="reference")
+        axs[i].axhline(qd[i], color="k", ls="--", lw=0.8, label="reference (seed 000)")
+        axs[i].plot(first.t, first.r[:, i], color="0.5", ls=":", lw=0.8, label="command r(t) (ours)")
         axs[i].set_ylabel(f"q{i + 1} (rad)")
     axs[0].legend(fontsize=6)
     axs[-1].set_xlabel("time (s)")
@@ -296,38 +314,126 @@ def section6_plots(runs, compared, out_dir, *, law, qd) -> list[str]:
 
 
 def section6_report(sm, *, steady_from, mode, reason) -> list[str]:
-    """The claim of Sec. 6 answered from the Block Control side (whichever design this report is for)."""
-    if "section6_claim_faster" not in sm:
+    """The claims of Sec. 6 answered from the Block Control side, against each comparison law."""
+    claims = sm.get("section6_claims")
+    if not claims:
         return printed_gain_report(sm) + limits_report(sm, mode=mode, reason=reason)
-    blk, cont = "hinf_block", sm["section6_claim_compared_with"]
+    blk = CLAIMANT
 
     def secs(name):
         v = float(sm[f"{name}_rise_time_10pct_s"])
-        return "never (within the run)" if np.isnan(v) else f"{v:.3g} s"
+        return "never" if np.isnan(v) else f"{v:.3g} s"
+
+    def steady(name):
+        v = sm[f"{name}_steady_rms_error_rad"]
+        return "-" if v is None else _fmt(max(v))
 
     yes = {True: "yes", False: "**no**", None: "not measured (the run ends before the window)"}
-    steady_b, steady_c = sm[f"{blk}_steady_rms_error_rad"], sm[f"{cont}_steady_rms_error_rad"]
-    return [
-        "### The claim of seed 000 Section 6, checked",
+    laws = sm.get("section6_laws", {})
+    lines = [
+        "### The claims of seed 000 Section 6, checked against each comparison law",
         "",
-        f"The paper says the discrete Block Control law ({blk}) tracks faster and rejects ω(t) better "
-        f"than the continuous-time H∞ law ({cont}); same plant, rate and disturbance here:",
+        f"The paper says the discrete Block Control law ({blk}) tracks faster, rejects ω(t) better and has a lower "
+        "MSE than the continuous-time H∞ controller of Chavez-Guzmán et al. 2015; same plant, rate, command and "
+        "disturbance here. Faster: reaches 10 % of the initial error to the paper's reference first; better "
+        f"rejection: smaller worst steady-state RMS error (t ≥ {steady_from:g} s); lower MSE: the running MSE at "
+        "the end (Fig. 9).",
         "",
-        f"- Faster (reaches 10 % of the initial error first): {yes[sm['section6_claim_faster']]} — "
-        f"{secs(blk)} against {secs(cont)}.",
-        f"- Better rejection (smaller worst steady-state RMS error, t ≥ {steady_from:g} s): "
-        f"{yes[sm['section6_claim_better_rejection']]} — "
-        f"[{_fmt(steady_b or [])}] rad against [{_fmt(steady_c or [])}] rad.",
-        f"- Lower running MSE at the end (Fig. 9): {yes[sm['section6_claim_lower_mse']]} — "
-        f"{_fmt(sm[f'{blk}_mse_final'])} against {_fmt(sm[f'{cont}_mse_final'])} rad².",
+        "| law | design | rise to 10 % | worst steady RMS (rad) | final running MSE (rad²) | Block Control faster | "
+        "better rejection | lower MSE |",
+        "|---|---|---|---|---|---|---|---|",
+        f"| {blk} | (Block Control) | {secs(blk)} | {steady(blk)} | {_fmt(sm[f'{blk}_mse_final'])} | | | |",
+    ]
+    for other, c in claims.items():
+        design, family = laws.get(other, (other, other))
+        lines.append(f"| {other} | {design} | {secs(other)} | {steady(other)} | {_fmt(sm[f'{other}_mse_final'])} | "
+                     f"{yes[c['faster']]} | {yes[c['better_rejection']]} | {yes[c['lower_mse']]} |")
+    lines += [
         "",
-        "The comparison law's gains are ours (synth/laws/hinf_continuous.py), so these answers hold for them; "
-        "they describe the paper's claim and do not fail the build.",
+        "hinf_pd_gravity is the law of the cited form (a gravity-compensated H∞ regulator with a strict Lyapunov "
+        "certificate, synth/laws/hinf_pd_gravity.py); hinf_continuous is a computed-torque H∞ tracking law "
+        "(synth/laws/hinf_continuous.py). Both laws' gains are ours, so the answers hold for them; they "
+        "describe the paper's claims and do not fail the build.",
         "",
-    ] + printed_gain_report(sm) + limits_report(sm, mode=mode, reason=reason)
+    ]
+    return lines + printed_gain_report(sm) + limits_report(sm, mode=mode, reason=reason)
 
 
-def section6(plant, law, design, *, reference, duration, substeps, settle_band, steady_from, compiled, mode, reason):
+def ramped_command(q0, qd, ramp, t):
+    """r(t) = [q_c, v_c, a_c]: a rest-to-rest quintic from q0 to qd over ``ramp`` s, then qd (the step if 0)."""
+    if ramp <= 0.0:
+        return np.concatenate([qd, np.zeros(2 * len(qd))])
+    s, ds, dds = min_jerk(t / ramp)
+    dq = qd - q0
+    return np.concatenate([q0 + s * dq, ds / ramp * dq, dds / ramp ** 2 * dq])
+
+
+def internal_state_peak(law, run) -> list | None:
+    """max |z_i| / z_max_i along a run, z replayed with ``law.numpy_step`` on the run's (x, r) (None if nz = 0).
+
+    Shows the windup of the law's integral states (seed 000's e01, e02)
+    against the range the family states for them.
+    """
+    if law.nz == 0:
+        return None
+    z = np.array(law.z0, float)
+    peak = np.abs(z)
+    for y, r in zip(run.y, run.r):
+        _, z = law.numpy_step(y, r, z)
+        peak = np.maximum(peak, np.abs(z))
+    return (peak / np.asarray(law.z_max, float)).tolist()
+
+
+def section6_variant_metrics(run, *, plant, law, band, steady_from) -> dict:
+    """One variant's figures: speed, rejection, MSE; peak |q|, limit violations, saturation, z windup."""
+    lim = joint_limit_figures(run, plant)
+    figs = comparison_figures(run.t, run.error, band=band, steady_from=steady_from)
+    return {**figs,
+            "peak_abs_q_rad": np.abs(run.x[:, :plant.nq]).max(axis=0).tolist(),
+            "peak_abs_v_rad_s": np.abs(run.x[:, plant.nq:]).max(axis=0).tolist(),
+            "samples_outside_range": lim["position"]["samples_outside"],
+            "samples_above_velocity_limit": lim["velocity"]["samples_outside"],
+            "saturated_samples": lim["torque"]["saturated_samples"],
+            "z_peak_of_range": internal_state_peak(law, run)}
+
+
+def section6_variants_summary(rows) -> tuple:
+    """The variants table: what the start of the Section 6 task does to each setting."""
+    lines = ["### Why the Block Control law left the joint range (seed 000 Section 6, our variants)", "",
+             "| variant | rise to 10 % (s) | final running MSE (rad²) | worst steady RMS (rad) | peak abs(q) (rad) | "
+             "samples outside the range | above the velocity limit | τ saturated | peak abs(z) / its range |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    summary = {}
+    for row in rows:
+        name = row["name"] + (f" {row['grid']}" if row["grid"] else "")
+        m = row["metrics"]
+        if m is None:
+            lines.append(f"| {name} | no design: {row['error']} |||||||| ")
+            continue
+        steady = m["steady_rms_error_rad"]
+        zp = m["z_peak_of_range"]
+        lines.append(f"| {name} | {_fmt(m['rise_time_10pct_s'], '.3g')} | {_fmt(m['mse_final'])} | "
+                     f"{_fmt(max(steady)) if steady else '-'} | {_fmt(m['peak_abs_q_rad'], '.3g')} | "
+                     f"{m['samples_outside_range']} | {m['samples_above_velocity_limit']} | {m['saturated_samples']} | "
+                     f"{_fmt(max(zp), '.3g') if zp else '-'} |")
+        summary[name] = {"samples_outside_range": m["samples_outside_range"],
+                         "saturated_samples": m["saturated_samples"]}
+    lines += ["", "What the rows show. Seed 000 gives no start state; ours is rest at q = 0, so the bare constant "
+              "reference is a step of up to π rad. The law (7)-(18) asks an acceleration w = O(δ⁻²) times the error, "
+              "τ saturates at the first samples, the integral states e01, e02 keep integrating the unsaturated "
+              "design's error (windup), and the arm overshoots out of its range; at δ = 1 ms the same step is 10× "
+              "worse (τ saturated throughout), and neither the printed gains (reading = 'paper') nor smaller L2, L3 "
+              "remove it. The ramped command (ours) keeps τ below its limit and the arm in range with the same "
+              "steady rejection. Kept as the paper's: the law, δ, γ, L_i, C_i, D_i, the reference and ω(t); changed "
+              "(ours): the command's first second.",
+              "", "Each row is the design file's [[variants]] row, its numpy implementation in this scenario. The peak "
+              "abs(z) is that of the law's integral states e01, e02 (seed 000 eqs. 7, 18) against the range the family "
+              "certifies for them (hinf_block z_bound).", ""]
+    return summary, lines
+
+
+def section6(plant, law, design, *, reference, duration, substeps, settle_band, steady_from, reference_ramp,
+             compiled, mode, reason):
     """The Section 6 scenario: 3-DOF arm, constant reference, sinusoidal disturbance."""
     n = plant.nq
     if n != len(SECTION6_REFERENCE):
@@ -338,13 +444,17 @@ def section6(plant, law, design, *, reference, duration, substeps, settle_band, 
                          "remove the design file's [reference] table")
     duration = SECTION6_DURATION if duration is None else duration
     qd = SECTION6_REFERENCE.copy()
-    r_const = np.concatenate([qd, np.zeros(2 * n)])
+    x0 = np.zeros(2 * n)
     sim = RobotSimulator(plant, period=law.period, substeps=substeps, disturbance=section6_disturbance,
                          compiled=compiled)
+    ramp_note = (f"the law's command r(t) goes from q(0) to the reference along a rest-to-rest quintic over "
+                 f"{reference_ramp:g} s, then holds it (the errors, MSE and rise time are to the paper's constant "
+                 "reference from t = 0)" if reference_ramp > 0 else
+                 "the law's command is the constant reference from t = 0 (a step from q(0) = 0)")
     notes = (
         "Reference [π, 3π/4, 5π/9] rad and disturbance ω(t) = [π cos 2πt, π cos 4πt, π cos 6πt] N m "
         "from seed 000 Section 6.",
-        f"Our choices: start at rest at q = 0; {duration:g} s; RK4 with {substeps} substeps per "
+        f"Our choices: start at rest at q = 0; {ramp_note}; {duration:g} s; RK4 with {substeps} substeps per "
         f"{law.period * 1e3:g} ms period, zero-order hold; settling band {settle_band:g} rad; "
         f"steady-state window t ≥ {steady_from:g} s.",
         "Comparison: the design named by the design file's compare_with, its numpy implementation run "
@@ -352,7 +462,7 @@ def section6(plant, law, design, *, reference, duration, substeps, settle_band, 
     )
     return Scenario(
         name="seed 000 Section 6: 3-DOF arm, constant reference, sinusoidal disturbance",
-        duration=duration, x0=np.zeros(2 * n), reference=partial(_constant, r_const), simulator=sim,
+        duration=duration, x0=x0, reference=partial(ramped_command, x0[:n], qd, reference_ramp), simulator=sim,
         desired=partial(_constant, qd), output=partial(_joint_positions, n),
         output_names=tuple(f"{j} (rad)" for j in plant.joint_names),
         disturbance=partial(_numpy_disturbance, section6_disturbance),
@@ -360,7 +470,10 @@ def section6(plant, law, design, *, reference, duration, substeps, settle_band, 
                               steady_from=steady_from),
         extra_plots=partial(section6_plots, law=law, qd=qd),
         extra_report=partial(section6_report, steady_from=steady_from, mode=mode, reason=reason),
-        checks=partial(_limit_checks, plant=plant, mode=mode, reason=reason), notes=notes)
+        checks=partial(_limit_checks, plant=plant, mode=mode, reason=reason),
+        variant_metrics=partial(section6_variant_metrics, plant=plant, law=law, band=settle_band,
+                                steady_from=steady_from),
+        variants_summary=section6_variants_summary, notes=notes)
 
 
 def _constant(value, t):
