@@ -105,6 +105,29 @@ def test_papers_step_equal_to_p_max_has_no_interior(plant):
         lmi.design(plant, rate_hz=5.0, step=0.1)
 
 
+def test_readings_of_the_initial_condition(plant, des):
+    """Each reading's start condition holds at its solution, checked on W rebuilt from X, Y (not the LMI)."""
+    x0 = np.array([-0.09, 0.0, 0.0])
+    R, Q = float(des.R[0, 0]), float(des.Q[0, 0])
+    # default: x0' X^-1 x0 <= 1 and x_c(0) the minimiser, level 1 at the optimum (the constraint is active)
+    assert des.initial_condition == "plant_block" and des.guaranteed
+    assert x0 @ np.linalg.solve(des.X, x0) <= 1 + BOUND_RTOL
+    # controller_block: x0' Y^-1 x0 <= 1 instead; the best start is outside the ellipsoid (no guarantee)
+    cb = lmi.design(plant, rate_hz=5.0, R=R, Q=Q, initial_condition="controller_block")
+    assert x0 @ np.linalg.solve(cb.Y, x0) <= 1 + BOUND_RTOL and not cb.guaranteed
+    assert cb.gamma < des.gamma  # a weaker condition: a smaller cost bound
+    # the controller started at 0 under the default LMIs: outside, reported, not refused
+    z = lmi.design(plant, rate_hz=5.0, R=R, Q=Q, controller_start="zero")
+    assert np.array_equal(z.xc0, np.zeros(3)) and not z.guaranteed and z.gamma == pytest.approx(des.gamma)
+    assert "OUTSIDE the invariant ellipsoid" in "\n".join(z.report_lines())
+    # state_zero: [x0; 0] inside, certified with x_c(0) = 0 (feasible for a smaller step; Table II column 2)
+    sz = lmi.design(plant, rate_hz=5.0, R=1.0, Q=1e-2, step=0.05, initial_condition="state_zero")
+    x0s = np.array([-0.05, 0.0, 0.0])
+    assert np.array_equal(sz.xc0, np.zeros(3)) and sz.guaranteed and x0s @ sz.Y @ x0s <= 1 + BOUND_RTOL
+    with pytest.raises(DesignError, match="output constraint"):
+        lmi.design(plant, rate_hz=5.0, R=R, Q=Q, initial_condition="state_zero")
+
+
 def test_statespace_plant_is_accepted(plant):
     control = pytest.importorskip("control")
     a = lmi.design(plant, rate_hz=5.0)
@@ -120,6 +143,8 @@ def test_statespace_plant_is_accepted(plant):
     ({"R": "1"}, "'R'"),
     ({"Q": [1.0, 1.0]}, "Q must be"),
     ({"Q": -1.0}, "positive semidefinite"),
+    ({"initial_condition": "X"}, "'initial_condition'"),
+    ({"controller_start": 0.0}, "'controller_start'"),
 ])
 def test_bad_options(plant, bad, match):
     with pytest.raises(OptionError, match=match):

@@ -46,6 +46,7 @@ QUOTED = [
     ("cart_table_preview", "variants_summary.rms_pp", "{:.2f}", None, "reproduce it to {} points RMS"),
     ("cart_table_preview", "variants_summary.at_axis_dt.best_rms_pp", "{:.1f}", None, "closer than {} points"),
     ("cart_table_lmi", "variants_summary.rms_pp", "{:.1f}", None, "ours 0 %, {} points RMS off"),
+    ("cart_table_lmi", "variants_summary.readings.closest_rms_pp", "{:.1f}", None, "CoM x plotted ({} points RMS"),
     ("biped6_blf", "scenario.barrier.numpy.margin_min", "{:.3f}", None, "smallest margin {})"),
     ("biped6_blf", "scenario.comparison.ratios.J_e_hip_blf_over_pid", "{:.1f}", None, "ratios {}/"),
     ("biped6_blf", "scenario.comparison.ratios.J_e_knee_blf_over_pid", "{:.0f}", None, "/{} and"),

@@ -10,6 +10,7 @@ tested on rows made from real runs.
 import copy
 import dataclasses
 import itertools
+import json
 import tomllib
 from pathlib import Path
 
@@ -124,12 +125,50 @@ def test_table1_not_consistent_with_the_axis_sample_period():
 
 
 def test_table2_rows_and_constraints():
-    rows = _variant_rows(DESIGNS / "cart_table_lmi.toml")
+    rows = _variant_rows(DESIGNS / "cart_table_lmi.toml", grid=False)
     assert _ours(rows) == TABLE2_OURS
-    assert all(r["metrics"]["constraints_hold"] for r in rows)
+    assert all(r["metrics"]["constraints_hold"] and r["metrics"]["guaranteed"] for r in rows)
     summary, lines = seed001.variants_summary(rows)
     assert not summary["reproduced"]  # the paper's 79-99 % overshoots are not reproduced
-    assert "grid" not in summary and any("constraints" in line for line in lines)
+    assert "grid" not in summary and "readings" not in summary and any("constraints" in line for line in lines)
+
+
+def test_table2_under_each_reading_of_the_initial_condition():
+    """The declared readings of (21) side by side: gamma*, certificate, constraints, Table II rows."""
+    cfg = tomllib.loads((DESIGNS / "cart_table_lmi.toml").read_text())
+    g = cfg["variant_grid"]
+    assert g["law.options.initial_condition"] == ["plant_block", "state_zero", "controller_block"]
+    assert g["law.options.controller_start"] == ["certified", "zero"] and len(g) == 3
+    rows = _variant_rows(DESIGNS / "cart_table_lmi.toml")
+    summary, lines = seed001.variants_summary(rows)
+    readings = {json.dumps(r["reading"], sort_keys=True): r for r in summary["readings"]["rows"]}
+    assert len(readings) == 12
+
+    def reading(ic, cs, sig):
+        return readings[json.dumps({"initial_condition": ic, "controller_start": cs, "signal": sig}, sort_keys=True)]
+
+    default = reading("plant_block", "certified", "zmp")
+    assert default["guaranteed"] and default["constraints_hold"] and default["rows"] == 6  # table rows + grid point
+    # the ZMP figures are the run's own (its output); the CoM ones come from the same runs' states
+    own = [r for r in rows if not r["grid"]]
+    assert [(n, u, o) for n, u, o in default["figures"][:3]] == [
+        (r["name"], r["metrics"]["undershoot_pct"], r["metrics"]["overshoot_pct"]) for r in own]
+    # x_c(0) = 0 under the default LMIs: outside the ellipsoid (not certified), the overshoot of Table II's order
+    zero = reading("plant_block", "zero", "zmp")
+    assert not zero["guaranteed"] and zero["x0_level_max"] > 1 and min(o for _, _, o in zero["figures"]) > 90
+    # the state_zero reading has no design at Table II's p_max (the output constraint cannot be met)
+    assert reading("state_zero", "zero", "zmp")["error"] and "output constraint" in reading(
+        "state_zero", "zero", "zmp")["error"]
+    # the closest reading is the one of smallest RMS, and the sentence says whether it meets the bound
+    solved = [r for r in summary["readings"]["rows"] if r["rms_pp"] is not None]
+    best = min(solved, key=lambda r: r["rms_pp"])
+    assert summary["readings"]["closest"] == best["reading"] and best["rms_pp"] < default["rms_pp"]
+    assert summary["readings"]["closest_satisfies_output_bound"] == (best["max_abs_p_dev"] <= 0.1)
+    assert any(line.startswith("Closest to the printed table:") for line in lines)
+    # the signal: CoM x and ZMP runs of the same design differ in their figures, not in their constraints
+    com = reading("plant_block", "zero", "com")
+    assert com["gamma"] == zero["gamma"] and com["max_abs_p_dev"] == zero["max_abs_p_dev"]
+    assert com["figures"] != zero["figures"]
 
 
 @pytest.fixture(scope="module")
@@ -149,7 +188,9 @@ def test_lmi_constraint_checks_pass_on_the_design(lmi_run):
 
 def test_lmi_constraint_checks_fail_on_a_violation(lmi_run):
     des, _, scen, run = lmi_run
-    off = dataclasses.replace(run, output=run.output - 0.02)  # |p - p_ref| reaches 0.11 > p_max
+    x = run.x.copy()
+    x[:, 0] -= 0.02  # the CoM, so the ZMP p = x - zc/g ddx: |p - p_ref| reaches 0.11 > p_max
+    off = dataclasses.replace(run, x=x)
     sat = dataclasses.replace(run, status=run.status | STATUS_SATURATED)
     by_name = {c.name: c for c in scen.checks({"numpy": run, "generated_c": off}, {})}
     assert by_name["input_constraint"].passed and not by_name["output_constraint"].passed

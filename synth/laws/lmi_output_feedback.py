@@ -34,6 +34,34 @@ The LMIs, with ``S = [[X, I], [I, Y]]`` and the (paper's) weights Q, R of (13):
     (19)  [[S, *], [[L, 0], u_max^2]] >= 0
     (20)  [[S, *], [[C A X + C B L, C A], p_max^2]] >= 0
 
+The initial-condition LMI (21) is garbled in the text. Three readings are
+offered (option ``initial_condition``); ``W`` is the Lyapunov matrix of
+the closed loop in ``x_e = [x; x_c]``, ``W = [[Y, N], [N', *]]`` and
+``W^-1 = [[X, I], [I, Xhat]]``:
+
+* ``"plant_block"`` (default; KBM): ``[[1, x0'], [x0, X]] >= 0``, i.e.
+  ``x0' X^-1 x0 <= 1``: x0 lies in the projection of the ellipsoid
+  ``{x_e' W x_e <= 1}`` on the plant state, so ``x_e(0) = [x0; x_c(0)]``
+  is inside it for the best controller start ``x_c(0) = argmin x_e' W x_e``
+  (the certified state);
+* ``"state_zero"``: ``x0' Y x0 <= 1`` (as ``[[1, x0' Y], [Y x0, Y]] >= 0``):
+  ``x_e(0) = [x0; 0]`` is inside, the controller starts at 0 (the certified
+  state is 0);
+* ``"controller_block"``: ``[[1, x0'], [x0, Y]] >= 0``, i.e. ``x0' Y^-1 x0
+  <= 1``: the start condition on the other (controller-side) diagonal
+  block of ``S = [[X, I], [I, Y]]``, a literal reading of the garbled
+  (21). Since ``S > 0`` gives ``Y^-1 < X``, it is weaker than the first
+  and certifies no start: x_e(0) may lie outside the ellipsoid.
+
+Option ``controller_start`` says where the controller starts: ``"certified"``
+(the state above; for ``controller_block`` the same argmin) or ``"zero"``.
+The design records ``x0_level = x_e(0)' W x_e(0)`` for that start and
+whether it is <= 1 (``guaranteed``: inside the ellipsoid, so the
+constraints hold for the step); only the default pair (plant_block,
+certified) and state_zero are certificates, and for them a level above 1
+is a DesignError; the other readings are designs reported without the
+guarantee (seed 001 Table II's readings, side by side).
+
 They are solved by :func:`synth.solvers.lmi.solve` (each inequality named,
 its eigenvalues re-checked at the solution); the conditions are then
 re-checked once more in the original closed-loop coordinates (Lyapunov
@@ -88,6 +116,12 @@ OPTIONS = Schema(
     Option("step", 0.09, "m", "height of the ZMP step the invariant ellipsoid must contain, x0 = [-step, 0, 0] "
            "(ours: the paper's ~0.1 m step equals p_max, which leaves LMI (20) no interior)",
            low=0.0, low_open=True),
+    Option("initial_condition", "plant_block", "-", "reading of the garbled initial-condition LMI (21) of seed 001: "
+           "'plant_block' [[1, x0'], [x0, X]] >= 0 (KBM; certified with the best x_c(0)), 'state_zero' x0' Y x0 <= 1 "
+           "(certified with x_c(0) = 0), 'controller_block' [[1, x0'], [x0, Y]] >= 0 (literal; no guarantee)",
+           kind="str", choices=("plant_block", "state_zero", "controller_block")),
+    Option("controller_start", "certified", "-", "x_c(0): 'certified' (the state the initial-condition reading "
+           "assumes) or 'zero'", kind="str", choices=("certified", "zero")),
     Option("margin", 1e-6, "-", "strictness of S = [[X, I], [I, Y]] > 0 (ours; keeps I - YX invertible)",
            low=0.0, low_open=True, high=1.0),
     Option("cert_tol", 1e-7, "-", "accepted Lyapunov-decrease eigenvalue in the closed-loop re-check (ours)",
@@ -154,12 +188,15 @@ class LmiOutputFeedbackDesign:
         Static gain (11).
     xc0 : numpy.ndarray
         Controller state at k = 0 for the design's initial deviation x0:
-        the minimiser of ``x_e(0)' W x_e(0)`` over x_c(0) (KBM's initial
-        condition ``[[1, x0'], [x0, X]] >= 0`` leaves x_c(0) free).
+        by default the minimiser of ``x_e(0)' W x_e(0)`` over x_c(0) (KBM's
+        initial condition ``[[1, x0'], [x0, X]] >= 0`` leaves x_c(0) free);
+        zero for ``controller_start = "zero"`` or the ``state_zero`` reading.
     certificate : dict
         Eigenvalue margin of every named LMI at the solution
         (``min_eig_lmi18``, ``_S``, ``_init``, ``_input19``, ``_output20``), and the conditions re-checked in the original
-        (closed-loop) coordinates.
+        (closed-loop) coordinates (``x0_level``: x_e(0)' W x_e(0) for the start x_c(0)).
+    initial_condition, controller_start : str
+        The reading of (21) and the controller start (module docstring).
     solver : dict
         cvxpy status and solver name.
     """
@@ -187,6 +224,13 @@ class LmiOutputFeedbackDesign:
     xc0: np.ndarray
     certificate: dict = field(default_factory=dict)
     solver: dict = field(default_factory=dict)
+    initial_condition: str = "plant_block"
+    controller_start: str = "certified"
+
+    @property
+    def guaranteed(self) -> bool:
+        """x_e(0) = [x0; x_c(0)] is inside the invariant ellipsoid: the constraints hold for the design's step."""
+        return bool(self.certificate["x0_level"] <= 1 + BOUND_RTOL)
 
     @property
     def step(self) -> float:
@@ -208,7 +252,9 @@ class LmiOutputFeedbackDesign:
             "family": "lmi_output_feedback", "dt": self.dt, "zc": self.zc,
             "R": float(self.R[0, 0]), "Q_diag": np.diag(self.Q).tolist(),
             "u_max": self.u_max, "p_max": self.p_max, "x0": self.x0.tolist(),
-            "gamma": self.gamma, "N": self.N,
+            "gamma": self.gamma, "N": self.N, "initial_condition": self.initial_condition,
+            "controller_start": self.controller_start, "xc0": self.xc0.tolist(),
+            "x0_level": self.certificate["x0_level"], "guaranteed": self.guaranteed,
             "Ac": self.Ac.tolist(), "Bc": self.Bc.ravel().tolist(), "Cc": self.Cc.ravel().tolist(),
             "closed_loop_spectral_radius": self.certificate["spectral_radius"],
             "certificate_min_eig": {k: v for k, v in self.certificate.items() if k.startswith("min_eig")},
@@ -227,6 +273,10 @@ class LmiOutputFeedbackDesign:
             f"- T = {self.dt:g} s, zc = {self.zc:g} m, R = {self.R[0, 0]:g}, Q = diag({f(np.diag(self.Q))}), "
             f"u_max = {self.u_max:g}, p_max = {self.p_max:g} m, x0 = [{f(self.x0)}]",
             f"- gamma = {self.gamma:.6g} ({self.solver.get('solver')}, {self.solver.get('status')})",
+            f"- initial condition (21) read as **{self.initial_condition}**, controller started at "
+            f"**{self.controller_start}** x_c(0) = [{f(self.xc0)}]: x_e(0)' W x_e(0) = {c['x0_level']:.6g} "
+            + ("<= 1, inside the invariant ellipsoid (constraints guaranteed for the step)" if self.guaranteed else
+               "> 1, OUTSIDE the invariant ellipsoid: the constraints are not guaranteed"),
             f"- A_c = [{'; '.join(f(r) for r in self.Ac)}], B_c = [{f(self.Bc)}], C_c = [{f(self.Cc)}], N = {self.N:.9g}",
             "- certificate (eigenvalue margin of each LMI at the solution): "
             + ", ".join(f"{k[8:]} {v:.2e}" for k, v in c.items() if k.startswith("min_eig")),
@@ -267,6 +317,16 @@ CERT_TOL = 1e-7
 PERFORMANCE = "performance LMI (18)"
 S_POSITIVE = "S = [[X, I], [I, Y]] > 0"
 INITIAL = "initial state in the ellipsoid, [[1, x0'], [x0, X]] >= 0"
+#: the initial-condition LMI of each reading of (21) (module docstring)
+INITIAL_BY_READING = {
+    "plant_block": INITIAL,
+    "state_zero": "initial state [x0; 0] in the ellipsoid, x0' Y x0 <= 1",
+    "controller_block": "initial condition on the controller-side block, [[1, x0'], [x0, Y]] >= 0",
+}
+
+
+def _initial_name(initial_condition):
+    return INITIAL_BY_READING[initial_condition]
 
 
 def _input_name(u_max):
@@ -277,7 +337,7 @@ def _output_name(p_max):
     return f"output constraint (20)/(28), |p| <= p_max = {p_max:g}"
 
 
-def _problem(A, B, C, Qh, Rh, u_max, p_max, x0, margin):
+def _problem(A, B, C, Qh, Rh, u_max, p_max, x0, margin, initial_condition="plant_block"):
     """Variables and named inequalities of (17)-(21), (25), (28) for :func:`synth.solvers.lmi.solve`."""
     import cvxpy as cp
 
@@ -289,7 +349,11 @@ def _problem(A, B, C, Qh, Rh, u_max, p_max, x0, margin):
         return _blocks(A, B, C, Qh, Rh, v["X"], v["Y"], v["L"], v["F"], v["Z"], v["gamma"], bmat)
 
     def init(v, bmat):
-        return bmat([[np.eye(1), x0[None, :]], [x0[:, None], v["X"]]])
+        if initial_condition == "state_zero":  # x0' Y x0 <= 1 (Schur complement form)
+            Yx0 = v["Y"] @ x0[:, None]
+            return bmat([[np.eye(1), Yx0.T], [Yx0, v["Y"]]])
+        block = v["X"] if initial_condition == "plant_block" else v["Y"]
+        return bmat([[np.eye(1), x0[None, :]], [x0[:, None], block]])
 
     def lmi_of(build):
         # the same expression for cvxpy (the solve) and numpy (the certificate)
@@ -308,18 +372,19 @@ def _problem(A, B, C, Qh, Rh, u_max, p_max, x0, margin):
         PERFORMANCE: lmi_of(lambda v, bmat: blocks(v, bmat)[1]),
         S_POSITIVE: lmi.Lmi(expr=lambda: blocks(V, cp.bmat)[0], sense=">", margin=margin,
                             value=lambda vals: blocks(vals, np.block)[0]),
-        INITIAL: lmi_of(init),
+        _initial_name(initial_condition): lmi_of(init),
         _input_name(u_max): lmi_of(input_lmi),
         _output_name(p_max): lmi_of(output_lmi),
     }
     return cp.Minimize(V["gamma"]), lmis, V
 
 
-def _infeasible(A, B, C, Qh, Rh, u_max, p_max, x0, margin, dt, zc, reason):
+def _infeasible(A, B, C, Qh, Rh, u_max, p_max, x0, margin, dt, zc, reason, initial_condition="plant_block"):
     """DesignError naming the constraint whose removal lets the rest be solved."""
-    objective, lmis, V = _problem(A, B, C, Qh, Rh, u_max, p_max, x0, margin)
+    objective, lmis, V = _problem(A, B, C, Qh, Rh, u_max, p_max, x0, margin, initial_condition)
+    init_name = _initial_name(initial_condition)
     culprits = []
-    for k in (INITIAL, _input_name(u_max), _output_name(p_max)):
+    for k in (init_name, _input_name(u_max), _output_name(p_max)):
         status, _, _ = lmi.attempt(objective, {m: v for m, v in lmis.items() if m != k}, V)
         if status == "optimal":
             culprits.append(k)
@@ -329,7 +394,7 @@ def _infeasible(A, B, C, Qh, Rh, u_max, p_max, x0, margin, dt, zc, reason):
         fix.append("raise u_max")
     if _output_name(p_max) in culprits:
         fix.append("raise p_max")
-    if INITIAL in culprits:
+    if init_name in culprits:
         fix.append("design for a smaller step (|x0|)")
     return DesignError(
         f"LMI output feedback (seed 001 eqs. 17-21, 25, 28) has no solution ({reason}): {which} cannot be met "
@@ -350,7 +415,8 @@ def _xhat(X, Y, Nm):
 
 
 def solve_lmi(A, B, C, *, Q, R, u_max, p_max, x0, dt=float("nan"), zc=float("nan"),
-              margin=LMI_MARGIN, cert_tol=CERT_TOL) -> LmiOutputFeedbackDesign:
+              margin=LMI_MARGIN, cert_tol=CERT_TOL, initial_condition="plant_block",
+              controller_start="certified") -> LmiOutputFeedbackDesign:
     """Solve (17)-(21), (25), (28) with :func:`synth.solvers.lmi.solve` and build the controller (29).
 
     Raises
@@ -371,11 +437,15 @@ def solve_lmi(A, B, C, *, Q, R, u_max, p_max, x0, dt=float("nan"), zc=float("nan
         raise ValueError(f"x0 must have {n} entries (initial deviation of the plant state), got {x0.shape}")
     Qh = _sqrtm_psd(Qa)
     Rh = np.array([[np.sqrt(R)]])
-    objective, lmis, V = _problem(A, B, C, Qh, Rh, u_max, p_max, x0, margin)
+    if initial_condition not in INITIAL_BY_READING or controller_start not in ("certified", "zero"):
+        raise ValueError(f"initial_condition must be one of {sorted(INITIAL_BY_READING)} and controller_start "
+                         f"'certified' or 'zero', got {initial_condition!r}, {controller_start!r}")
+    objective, lmis, V = _problem(A, B, C, Qh, Rh, u_max, p_max, x0, margin, initial_condition)
     try:
         res = lmi.solve(objective, lmis, variables=V, what="LMI output feedback (seed 001 eqs. 17-21, 25, 28)")
     except DesignError as exc:
-        raise _infeasible(A, B, C, Qh, Rh, u_max, p_max, x0, margin, dt, zc, str(exc)) from exc
+        raise _infeasible(A, B, C, Qh, Rh, u_max, p_max, x0, margin, dt, zc, str(exc),
+                          initial_condition) from exc
     v = res.values
     Xv, Yv, Lv, Fv, Zv, gv = v["X"], v["Y"], v["L"], v["F"], v["Z"], float(v["gamma"])
     short = dict(zip(lmis, ("lmi18", "S", "init", "input19", "output20")))
@@ -405,10 +475,16 @@ def solve_lmi(A, B, C, *, Q, R, u_max, p_max, x0, dt=float("nan"), zc=float("nan
     cert["min_eig_W"] = float(np.linalg.eigvalsh(W).min())
     cert["ellipsoid_u_bound"] = float(np.sqrt(Ke @ Winv @ Ke.T)[0, 0])
     cert["ellipsoid_p_bound"] = float(np.sqrt(Ce @ Acl @ Winv @ Acl.T @ Ce.T)[0, 0])
-    # x_c(0) that puts x_e(0) = [x0; x_c(0)] deepest in the ellipsoid: minimiser of x_e' W x_e
-    xc0 = -np.linalg.solve(W[n:, n:], W[n:, :n] @ x0)
+    # x_c(0): the state the reading's certificate assumes - for [[1, x0'], [x0, X]] >= 0 the one that puts
+    # x_e(0) = [x0; x_c(0)] deepest in the ellipsoid (minimiser of x_e' W x_e), for x0' Y x0 <= 1 zero - or zero
+    if controller_start == "zero" or initial_condition == "state_zero":
+        xc0 = np.zeros(n)
+    else:
+        xc0 = -np.linalg.solve(W[n:, n:], W[n:, :n] @ x0)
     xe0 = np.concatenate([x0, xc0])
     cert["x0_level"] = float(xe0 @ W @ xe0)
+    certifies = (initial_condition, controller_start) in (("plant_block", "certified"), ("state_zero", "certified"),
+                                                          ("state_zero", "zero"))
     cert["spectral_radius"] = float(np.abs(np.linalg.eigvals(Acl)).max())
     cert["cond_I_minus_YX"] = cond
     problems = []
@@ -420,13 +496,13 @@ def solve_lmi(A, B, C, *, Q, R, u_max, p_max, x0, dt=float("nan"), zc=float("nan
         problems.append(f"u bound {cert['ellipsoid_u_bound']:.4g} > u_max")
     if cert["ellipsoid_p_bound"] > p_max * (1 + BOUND_RTOL):
         problems.append(f"p bound {cert['ellipsoid_p_bound']:.4g} > p_max")
-    if cert["x0_level"] > 1 + BOUND_RTOL:
+    if cert["x0_level"] > 1 + BOUND_RTOL and certifies:  # the other readings are reported without the guarantee
         problems.append(f"x0 outside the ellipsoid (level {cert['x0_level']:.4g})")
     if cert["spectral_radius"] >= 1:
         problems.append(f"closed loop unstable (spectral radius {cert['spectral_radius']:.6f})")
     if problems and res.status != "optimal":
         raise _infeasible(A, B, C, Qh, Rh, u_max, p_max, x0, margin, dt, zc,
-                          "inaccurate solution: " + "; ".join(problems))
+                          "inaccurate solution: " + "; ".join(problems), initial_condition)
     if problems:
         raise DesignError("LMI controller fails the closed-loop re-check: " + "; ".join(problems)
                           + "; the solve is inaccurate: rescale the problem or increase 'margin'")
@@ -440,6 +516,7 @@ def solve_lmi(A, B, C, *, Q, R, u_max, p_max, x0, dt=float("nan"), zc=float("nan
         A=A, B=B, C=C, dt=float(dt), zc=float(zc), Q=Qa, R=np.array([[R]]), u_max=float(u_max),
         p_max=float(p_max), x0=x0, gamma=gv, X=Xv, Y=Yv, L=Lv, F=Fv, Z=Zv, Ac=Ac, Bc=Bc, Cc=Cc,
         N=1.0 / dc, xc0=xc0, certificate=cert, solver={"status": res.status, "solver": "CLARABEL"},
+        initial_condition=initial_condition, controller_start=controller_start,
     )
 
 
@@ -455,7 +532,7 @@ def design(plant, *, rate_hz, **options) -> LmiOutputFeedbackDesign:
         Must equal ``1 / plant.dt``.
     **options
         See :data:`OPTIONS` (``R``, ``Q``, ``u_max``, ``p_max``, ``step``,
-        ``margin``, ``cert_tol``).
+        ``initial_condition``, ``controller_start``, ``margin``, ``cert_tol``).
 
     Raises
     ------
@@ -475,7 +552,8 @@ def design(plant, *, rate_hz, **options) -> LmiOutputFeedbackDesign:
     x0[0] = -opt["step"]
     return solve_lmi(plant.A, plant.B, plant.C, Q=opt["Q"], R=opt["R"], u_max=opt["u_max"], p_max=opt["p_max"],
                      x0=x0, dt=plant.dt, zc=plant.params.get("zc", float("nan")),
-                     margin=opt["margin"], cert_tol=opt["cert_tol"])
+                     margin=opt["margin"], cert_tol=opt["cert_tol"], initial_condition=opt["initial_condition"],
+                     controller_start=opt["controller_start"])
 
 
 def z_bound(des: LmiOutputFeedbackDesign) -> np.ndarray:

@@ -48,7 +48,13 @@ OPTIONS = Schema(
     Option("duration", None, "s", "length of the run, overriding n_samples (short runs)", low=0.0, low_open=True),
     Option("walking_plot", False, "-", "also draw a walking gait's ZMP and CoM over its footprints "
            "(biped6, synth.references.walking; ours)", kind="bool"),
+    Option("signal", "zmp", "-", "the signal of the figures and the table: 'zmp' (the plant output p of eq. 6, "
+           "our reading of the figures' label 'output position x') or 'com' (the CoM position x, the label read "
+           "literally); the LMI constraints are on the ZMP either way", kind="str", choices=("zmp", "com")),
 )
+
+#: the figures' signal -> the row of the cart-table state [x, dx, ddx] it is (ZMP: the plant's C)
+SIGNAL_NAMES = {"zmp": "ZMP p (m)", "com": "CoM x (m)"}
 
 #: the ZMP step read off the axes of seed 001 Figs. 2-5 (m)
 PAPER_STEP = 0.1
@@ -78,27 +84,38 @@ def _is_lmi(design) -> bool:
     return isinstance(design, LmiOutputFeedbackDesign)
 
 
-def step_figures(run, *, step: float, design) -> dict:
+def step_figures(run, *, step: float, design, c_zmp=None) -> dict:
     """Figures of one ZMP-step run: under/overshoot (%), max |u|, saturated samples; for the LMI law the constraints.
 
-    The output constraint is read in deviation from the reference,
-    ``|p - p_ref| <= p_max``, from sample 1 on: sample 0 is the initial
-    deviation itself (the invariant ellipsoid bounds p(k+1) given x(k);
-    seed 001 eqs. (26)-(28), our reading).
+    Under/overshoot are of the scenario's output (the ZMP, or the CoM x
+    with ``signal = "com"``). The output constraint is on the ZMP
+    ``p = c_zmp x`` (default: the scenario's output), read in deviation
+    from the reference, ``|p - p_ref| <= p_max``, from sample 1 on: sample 0
+    is the initial deviation itself (the invariant ellipsoid bounds p(k+1)
+    given x(k); seed 001 eqs. (26)-(28), our reading); ``max_abs_p`` is the
+    literal ``|p|`` beside it.
     """
-    p = run.output[:, 0]
-    und, ovs = step_response(p, step)
+    y = run.output[:, 0]
+    und, ovs = step_response(y, step)
     m = {"undershoot_pct": und, "overshoot_pct": ovs, "max_abs_u": float(np.abs(run.u).max()),
-         "saturated_samples": int(np.count_nonzero(run.status & STATUS_SATURATED)), "samples": int(len(p))}
+         "saturated_samples": int(np.count_nonzero(run.status & STATUS_SATURATED)), "samples": int(len(y))}
     if _is_lmi(design):
+        p = y if c_zmp is None else run.x[:len(y)] @ np.asarray(c_zmp, float)
         m["max_abs_p_dev"] = float(np.abs(p[1:] - step).max()) if len(p) > 1 else 0.0
+        m["max_abs_p"] = float(np.abs(p).max())
         m["u_max"], m["p_max"] = design.u_max, design.p_max
         m["constraints_hold"] = bool(m["max_abs_u"] <= design.u_max and m["saturated_samples"] == 0
                                      and m["max_abs_p_dev"] <= design.p_max)
+        m.update(gamma=design.gamma, initial_condition=design.initial_condition,
+                 controller_start=design.controller_start, x0_level=design.certificate["x0_level"],
+                 guaranteed=design.guaranteed)
+        # both readings of the figures' signal from the same run (the CoM x is the first state)
+        com = run.x[:len(y), 0]
+        m["by_signal"] = {name: dict(zip(FIGURES, step_response(sig, step))) for name, sig in (("zmp", p), ("com", com))}
     return m
 
 
-def constraint_checks(runs: dict, scenario_metrics: dict | None = None, *, step: float, design) -> list:
+def constraint_checks(runs: dict, scenario_metrics: dict | None = None, *, step: float, design, c_zmp=None) -> list:
     """The LMI design's constraints at every sample of every run (seed 001 eqs. (23)-(28), Table II).
 
     ``|u| <= u_max`` (and the law never saturated: the ellipsoid promises
@@ -108,7 +125,7 @@ def constraint_checks(runs: dict, scenario_metrics: dict | None = None, *, step:
     """
     inputs, outputs, ok_u, ok_p = [], [], True, True
     for label, run in runs.items():
-        f = step_figures(run, step=step, design=design)
+        f = step_figures(run, step=step, design=design, c_zmp=c_zmp)
         ok_u &= f["max_abs_u"] <= design.u_max and f["saturated_samples"] == 0
         ok_p &= f["max_abs_p_dev"] <= design.p_max
         inputs.append(f"{label}: max |u| = {f['max_abs_u']:.4g}, {f['saturated_samples']} saturated samples")
@@ -215,7 +232,11 @@ def variants_summary(rows) -> tuple:
         if any(r["metrics"].get("saturated_samples", 0) for r in ok):
             lines.append("Some rows saturated the law's input: their figures are not the unconstrained law's.")
         lines.append("")
-    if grid:
+    if grid and _is_lmi_rows(rows):
+        readings, rlines = lmi_readings(table, grid)
+        out["readings"] = readings
+        lines += rlines
+    elif grid:
         pts = _grid_points(grid)
         solved = [p for p in pts if p["rms_pp"] is not None]
         out["grid"] = pts
@@ -250,6 +271,112 @@ def variants_summary(rows) -> tuple:
                   for p in pts]
         lines.append("")
     return out, lines
+
+
+def _is_lmi_rows(rows) -> bool:
+    return any("initial_condition" in (r.get("metrics") or {}) for r in rows)
+
+
+#: defaults of the readings' keys (the design file's own settings, for rows with grid == {})
+_READING_DEFAULTS = {"initial_condition": "plant_block", "controller_start": "certified"}
+
+
+def _reading_of(row) -> dict:
+    """initial_condition, controller_start of a row (its grid point over the defaults)."""
+    out = dict(_READING_DEFAULTS)
+    for k, v in row["grid"].items():
+        out[k.split(".")[-1]] = v
+    return out
+
+
+def lmi_readings(table, grid) -> tuple:
+    """Seed 001 Table II under each reading of the garbled (21), side by side.
+
+    Parameters
+    ----------
+    table, grid : list of dict
+        Variant rows at the design's own settings (the default reading) and
+        at each grid point (a reading: ``law.options.initial_condition``,
+        ``law.options.controller_start``); each run gives the figures of
+        both signals, the ZMP p and the CoM x (``by_signal``).
+
+    Returns
+    -------
+    (dict, list of str)
+        ``{"rows": [per reading: reading, rms_pp, gamma (per Table II row),
+        guaranteed, constraints_hold, max_abs_p_dev, max_abs_p, error],
+        "closest": the reading with the smallest RMS, "closest_satisfies_output_bound"}``
+        and markdown lines.
+    """
+    groups = {}
+    for r in list(table) + list(grid):
+        key = json.dumps(_reading_of(r), sort_keys=True)
+        groups.setdefault(key, []).append(r)
+    rows = []
+    for key, rs in groups.items():
+        failed = [r for r in rs if r.get("error")]
+        ok = [r for r in rs if not r.get("error")]
+        ms = [r["metrics"] for r in ok]
+        for signal in ("zmp", "com"):  # each run gives both readings of the plotted signal
+            reading = {**json.loads(key), "signal": signal}
+            figs = [{"name": r["name"], "paper": r.get("paper", {}), "metrics": r["metrics"]["by_signal"][signal]}
+                    for r in ok]
+            rows.append({
+                "reading": reading, "rows": len(rs), "error": failed[0]["error"] if failed else None,
+                "rms_pp": _rms(figs) if ok and not failed else None,
+                "gamma": [m["gamma"] for m in ms], "guaranteed": bool(ms and all(m["guaranteed"] for m in ms)),
+                "x0_level_max": max((m["x0_level"] for m in ms), default=None),
+                "constraints_hold": bool(ms and all(m["constraints_hold"] for m in ms)),
+                "max_abs_p_dev": max((m["max_abs_p_dev"] for m in ms), default=None),
+                "max_abs_p": max((m["max_abs_p"] for m in ms), default=None),
+                "figures": [(f["name"], f["metrics"]["undershoot_pct"], f["metrics"]["overshoot_pct"]) for f in figs],
+            })
+    solved = [r for r in rows if r["rms_pp"] is not None]
+    closest = min(solved, key=lambda r: r["rms_pp"]) if solved else None
+    out = {"rows": rows, "closest": closest["reading"] if closest else None,
+           "closest_rms_pp": closest["rms_pp"] if closest else None,
+           "closest_satisfies_output_bound": (closest["max_abs_p_dev"] <= table_p_max(table + grid)
+                                              if closest else None),
+           "closest_guaranteed": closest["guaranteed"] if closest else None}
+    fmt = lambda rd: (f"(21) {rd['initial_condition']}, x_c(0) {rd['controller_start']}, "  # noqa: E731
+                      f"{rd['signal'].upper()}")
+    lines = ["### Table II under each reading of the initial-condition LMI (21)", "",
+             "| reading | γ* (Table II rows) | x_e(0) inside the ellipsoid (certificate) | constraints in the run | "
+             "max abs(p - p_ref) / max abs(p) (m) | undershoot / overshoot % per row (ours) | RMS vs Table II (points) |",
+             "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        if r["error"]:
+            why = r["error"].split("): ")[-1].replace("|", "\\|")  # the constraints that cannot be met, the fix
+            lines.append(f"| {fmt(r['reading'])} | no design (Clarabel finds no solution): {why} | | | | | |")
+            continue
+        figs = "; ".join(f"{u:.1f} / {o:.1f}" for _, u, o in r["figures"])
+        lines.append(f"| {fmt(r['reading'])} | {', '.join(f'{g:.3g}' for g in r['gamma'])} | "
+                     f"{'yes' if r['guaranteed'] else 'no (level up to ' + format(r['x0_level_max'], '.3g') + ')'} | "
+                     f"{'hold' if r['constraints_hold'] else 'VIOLATED'} | {r['max_abs_p_dev']:.3g} / "
+                     f"{r['max_abs_p']:.3g} | {figs} | {r['rms_pp']:.1f} |")
+    paper = "; ".join(f"{t['paper'].get('undershoot_pct', float('nan')):g} / {t['paper'].get('overshoot_pct', float('nan')):g}"
+                      for t in table if t.get("paper"))
+    lines += ["", f"Table II (seed 001), undershoot / overshoot % per row: {paper}. The default reading "
+              "((21) plant_block, x_c(0) certified, ZMP) is the design that guarantees the constraints."]
+    if closest is not None:
+        pm = table_p_max(table + grid)
+        lines.append(
+            f"Closest to the printed table: {fmt(closest['reading'])}, {closest['rms_pp']:.1f} points RMS; its runs "
+            + ("satisfy" if out["closest_satisfies_output_bound"] else "do **not** satisfy")
+            + f" the paper's output bound read as |p - p_ref| <= {pm:g} m (ours; max {closest['max_abs_p_dev']:.3g} m)"
+            + (f", not the literal |p| <= {pm:g} m (up to {closest['max_abs_p']:.3g} m)," if closest["max_abs_p"] > pm
+               else f" and the literal |p| <= {pm:g} m,")
+            + " and the input bound "
+            + ("(constraints hold)" if closest["constraints_hold"] else "(constraints VIOLATED)")
+            + ", but the certificate does " + ("" if closest["guaranteed"] else "**not** ")
+            + "guarantee them for this start (x_e(0)' W x_e(0) "
+            + (f"up to {closest['x0_level_max']:.3g} > 1)." if not closest["guaranteed"] else "<= 1)."))
+    return out, lines + [""]
+
+
+def table_p_max(rows) -> float:
+    """The output bound p_max of the LMI rows (one value: Table II's)."""
+    return max(r["metrics"]["p_max"] for r in rows if r.get("metrics"))
 
 
 def step_report(scenario_metrics: dict) -> list:
@@ -343,8 +470,8 @@ def _plots(runs, compared, out_dir, *, step, design, dt, walking_plot):
     return names
 
 
-def _metrics(runs, compared, *, step, design):
-    return {label: step_figures(run, step=step, design=design) for label, run in runs.items()}
+def _metrics(runs, compared, *, step, design, c_zmp):
+    return {label: step_figures(run, step=step, design=design, c_zmp=c_zmp) for label, run in runs.items()}
 
 
 def _step_height(design, step):
@@ -387,24 +514,31 @@ def make(plant, law, design, *, reference=None, **options) -> Scenario:
     step = _step_height(design, opt["step"])
     duration = opt["n_samples"] * plant.dt if opt["duration"] is None else opt["duration"]
     C = plant.C[0].copy()
+    signal = opt["signal"]
+    out_row = C if signal == "zmp" else np.eye(plant.nx)[0]  # the CoM x is the first state (seed 001 eq. 4)
     r = np.full(law.nr, step)
     notes = (
         f"Cart-table (seed 001 eq. 6): T = {plant.dt:g} s, zc = {plant.params.get('zc', float('nan')):g} m; "
         f"ZMP step of {step:g} m at sample 0 from rest; {int(round(duration / plant.dt))} samples "
         "(Figs. 2-10 show 100).",
-        "Undershoot = -min(p)/step, overshoot = (max(p) - step)/step, in percent (our definitions).",
+        f"Signal of the figures and tables: {SIGNAL_NAMES[signal]}"
+        + (" (our reading of the figures' 'output position x')." if signal == "zmp" else
+           " (the figures' label 'output position x' read literally)."),
+        "Undershoot = -min(y)/step, overshoot = (max(y) - step)/step of that signal, in percent (our definitions).",
     )
     if is_lmi:
         notes += (f"The constraints are read in deviation from the reference: |u| <= {design.u_max:g}, "
                   f"|p - p_ref| <= {design.p_max:g} m for k >= 1 (checked at every sample: a violation fails "
-                  "the build); the controller starts at the design's x_c(0).",)
-    figures = partial(step_figures, step=step, design=design)
+                  f"the build); the controller starts at the design's x_c(0) ({design.controller_start}; "
+                  f"reading of (21): {design.initial_condition}).",)
+    figures = partial(step_figures, step=step, design=design, c_zmp=C)
     return Scenario(
         name="ZMP step (seed 001)", duration=float(duration), x0=np.zeros(plant.nx),
         reference=lambda t: r, simulator=LinearSimulator(plant, measure="output" if is_lmi else "state"),
-        desired=lambda t: np.array([step]), output=lambda x: np.array([C @ x]), output_names=("ZMP p (m)",),
-        extra_metrics=partial(_metrics, step=step, design=design),
+        desired=lambda t: np.array([step]), output=lambda x: np.array([out_row @ x]),
+        output_names=(SIGNAL_NAMES[signal],),
+        extra_metrics=partial(_metrics, step=step, design=design, c_zmp=C),
         extra_plots=partial(_plots, step=step, design=design, dt=plant.dt, walking_plot=opt["walking_plot"]),
         extra_report=step_report,
-        checks=partial(constraint_checks, step=step, design=design) if is_lmi else None,
+        checks=partial(constraint_checks, step=step, design=design, c_zmp=C) if is_lmi else None,
         variant_metrics=figures, variants_summary=variants_summary, notes=notes)
