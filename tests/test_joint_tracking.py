@@ -21,16 +21,17 @@ from tests.foreign_robots import erd_urdf
 #: the robot-law families (x = [q, v], r = [q_d, v_d, a_d], u = tau)
 ROBOT_FAMILIES = ("pd_feedforward", "hinf_block", "hinf_continuous", "blf", "pid")
 
-#: loop rate of each family on the UR5 (ours). pd_feedforward: the Kelly-certified gains on the UR5's
-#: +-2 pi joint box are Kp ~ 4200 N m/rad, Kv ~ 280 N m s/rad on every joint, and the wrists weigh
-#: ~0.016 kg m^2: the sampled loop is unstable below ~10 kHz (the design's own sampled-data check)
+#: loop rate of each family on the UR5 (ours). pd_feedforward: with the certified model constants of
+#: the UR5's +-2 pi joint box (synth.solvers.model_bounds: 5-17x the sampled maxima within the interval
+#: budget) the Kelly gains are Kp ~ 2.3e4 N m/rad, Kv ~ 2600 N m s/rad on every joint, and the wrists
+#: weigh ~0.016 kg m^2: the sampled loop is unstable below ~100 kHz (the design's own sampled-data check)
 #: hinf_block: seed 000's delta = 0.01 s; at 1 kHz its step divides by delta^2 = 1e-6 (synth/laws/hinf_block.py),
 #: and the float32 C then differs from the double numpy step by ~1e-3 of the torque scale (the
 #: per-step gate refuses it, measured 1.1e-3 against 1e-4 on this test)
-UR5_RATE = {"pd_feedforward": 10000.0, "hinf_block": 100.0, "hinf_continuous": 1000.0, "blf": 1000.0,
+UR5_RATE = {"pd_feedforward": 100000.0, "hinf_block": 100.0, "hinf_continuous": 1000.0, "blf": 1000.0,
             "pid": 1000.0}
 #: short windows (s): 100-300 loop samples, about a second of test time per family
-UR5_WINDOW = {"pd_feedforward": 0.01, "hinf_block": 0.5, "hinf_continuous": 0.1, "blf": 0.1, "pid": 0.1}
+UR5_WINDOW = {"pd_feedforward": 0.002, "hinf_block": 0.5, "hinf_continuous": 0.1, "blf": 0.1, "pid": 0.1}
 #: a loose tracking bound, rad (ours): PID and BLF have no gravity compensation; on this window their
 #: largest error is ~0.005 rad, the model-based laws' ~1e-3 or less
 UR5_ERROR_BOUND = 0.05

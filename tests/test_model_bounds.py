@@ -1,13 +1,17 @@
-"""model_bounds: closed form (2 links), brute force with Pinocchio (n > 3), Property 2 on random pairs."""
+"""model_bounds: closed form (2 links), brute force with Pinocchio (n > 3), Property 2 on random pairs;
+the certified (interval) bounds against every sampled value, the interval evaluator against sampling."""
 
+import itertools
 
+import casadi as ca
 import numpy as np
 import pinocchio as pin
 import pytest
 
 import plants
 from plants.reference import PinocchioDynamics
-from synth.solvers.model_bounds import model_bounds
+from synth.solvers import model_bounds as mb
+from synth.solvers.model_bounds import IntervalProgram, model_bounds
 from verify import tolerances
 from tests.foreign_robots import erd_urdf
 
@@ -21,6 +25,10 @@ H_FD = 1e-4
 FD_REL = 1e-4
 #: random states of the brute-force comparison (seeded); the sampled maxima must not exceed the bounds
 N_STATES = 150
+#: random states (plus every corner of the box) at which the certified bounds are held to the entries
+N_CERT_STATES = 2000
+#: random boxes and points per box of the interval-evaluator check
+N_BOXES, N_POINTS = 200, 50
 
 
 def _plant(name):
@@ -29,10 +37,20 @@ def _plant(name):
     return plants.load(name)
 
 
+_BOUNDS = {}
+
+
+def _bounds(name):
+    """(plant, model_bounds(plant)), computed once per robot in this module (a few seconds each)."""
+    if name not in _BOUNDS:
+        plant = _plant(name)
+        _BOUNDS[name] = (plant, model_bounds(plant))
+    return _BOUNDS[name]
+
+
 @pytest.fixture(scope="module", params=["biped6", "ur5"])
 def robot(request):
-    plant = _plant(request.param)
-    return plant, model_bounds(plant)
+    return _bounds(request.param)
 
 
 def _dM(dyn, q):
@@ -84,7 +102,7 @@ def test_two_link_closed_form():
     Christoffel symbols are +-beta sin q2 (max beta), their q2-derivatives +-beta cos q2
     (max beta), max |dg_i/dq_j| = (m1 lc1 + m2 l1 + m2 lc2) g (q2 = 0 is in the range).
     """
-    b = model_bounds(plants.load("arm2"))
+    _, b = _bounds("arm2")
     beta = M2 * L1 * LC2
     n = 2
     assert b.k_M == pytest.approx(n ** 2 * 2 * beta, rel=tolerances.MODEL_REL_F64)
@@ -94,7 +112,13 @@ def test_two_link_closed_form():
     # eigenvalues of M: the extreme values are at cos q2 = 1 (inside the range)
     Mq = np.array([[M1 * LC1 ** 2 + M2 * (L1 ** 2 + LC2 ** 2 + 2 * L1 * LC2) + I1 + I2, M2 * (LC2 ** 2 + L1 * LC2) + I2],
                    [M2 * (LC2 ** 2 + L1 * LC2) + I2, M2 * LC2 ** 2 + I2]])
-    assert b.m_max == pytest.approx(np.linalg.eigvalsh(Mq).max(), rel=tolerances.MODEL_REL_F64)
+    assert b.sampled["m_max"] == pytest.approx(np.linalg.eigvalsh(Mq).max(), rel=tolerances.MODEL_REL_F64)
+    # the certified eigenvalue bounds enclose the closed form, within their refinement target
+    assert np.linalg.eigvalsh(Mq).max() <= b.m_max <= np.linalg.eigvalsh(Mq).max() * (1 + 2 * mb.CERT_EIG_TIGHT_REL)
+    assert b.eig_certified and b.m_min <= b.sampled["m_min"]
+    # the sampled maxima (the tightness check) match the closed forms too
+    assert b.sampled["k_M"] == pytest.approx(n ** 2 * 2 * beta, rel=tolerances.MODEL_REL_F64)
+    assert b.sampled["k_g"] == pytest.approx(n * (M1 * LC1 + M2 * L1 + M2 * LC2) * G, rel=tolerances.MODEL_REL_F64)
 
 
 def test_bounds_cover_brute_force_on_random_states(robot):
@@ -109,10 +133,11 @@ def test_bounds_cover_brute_force_on_random_states(robot):
     assert b.k_C2 / n ** 3 >= bf["dc"] * (1 - FD_REL)
     assert b.k_g / n >= bf["dg"] * (1 - FD_REL)
     assert b.m_min <= bf["eig_min"] and b.m_max >= bf["eig_max"]
-    # and the maxima were found, not inflated: within a factor of the sampled ones (random states
-    # reach most of the maximum of these smooth trigonometric terms; 2 leaves room for that)
+    # the sampled maxima were found, not inflated: within a factor of the brute-force ones (random
+    # states reach most of the maximum of these smooth trigonometric terms; 2 leaves room for that)
     for k, key, p in (("k_M", "dM", 2), ("k_C1", "c", 2), ("k_C2", "dc", 3), ("k_g", "dg", 1)):
-        assert getattr(b, k) / n ** p <= 2 * bf[key], k
+        assert b.sampled[k] / n ** p <= 2 * bf[key], k
+        assert getattr(b, k) >= b.sampled[k]  # certified >= sampled, however loose the budget left it
 
 
 def test_property2_holds_on_random_pairs(robot):
@@ -135,3 +160,74 @@ def test_property2_holds_on_random_pairs(robot):
         ]
         worst = np.maximum(worst, ratios)
     assert np.all(worst <= 1.0), worst
+
+
+def _entries(plant):
+    """CasADi functions of q: |dM|, |c_ijk|, |dc_ijk/dq_l|, |dg| (model_bounds' expressions) and M."""
+    n = plant.nq
+    q = ca.SX.sym("q", n)
+    M = plant.mass_matrix(q)
+    dM = ca.jacobian(ca.vec(M), q)
+    chris = ca.vertcat(*[0.5 * (dM[k + j * n, i] + dM[k + i * n, j] - dM[i + j * n, k])
+                         for i in range(n) for j in range(n) for k in range(n)])
+    exprs = {"k_M": (dM, n ** 2), "k_C1": (chris, n ** 2), "k_C2": (ca.jacobian(chris, q), n ** 3),
+             "k_g": (ca.jacobian(plant.gravity_torque(q), q), n)}
+    return {k: (ca.Function(k, [q], [ca.vec(e)]), p) for k, (e, p) in exprs.items()}, ca.Function("M", [q], [M])
+
+
+@pytest.mark.parametrize("name", ["arm2", "arm3", "biped6"])
+def test_certified_bounds_are_above_every_sampled_value(name):
+    """At seeded random states and every corner of the joint box, no entry exceeds its certified bound
+    (nor an eigenvalue of M the certified range), and the sampled maximum is below the certified one."""
+    plant, b = _bounds(name)
+    rng = np.random.default_rng(11)
+    lo, hi = np.asarray(plant.q_min), np.asarray(plant.q_max)
+    corners = np.array(list(itertools.product(*zip(lo, hi))))
+    Q = np.vstack([rng.uniform(lo, hi, (N_CERT_STATES, plant.nq)), corners])
+    funcs, fM = _entries(plant)
+    for key, (f, power) in funcs.items():
+        worst = float(np.abs(np.array(f.map(len(Q))(Q.T))).max())
+        assert worst * power <= getattr(b, key), key
+        assert b.sampled[key] <= getattr(b, key), key
+    eig = np.array([np.linalg.eigvalsh(np.array(fM(qk))) for qk in Q[:200]])
+    assert b.eig_certified and b.m_min <= eig.min() and b.m_max >= eig.max()
+    assert b.m_min <= b.sampled["m_min"] and b.m_max >= b.sampled["m_max"]
+    # tight for these robots (the bounds of a 2-3 joint chain and of each 3-joint leg are refined to
+    # CERT_TIGHT_REL of the sampled maxima)
+    for key in ("k_M", "k_C1", "k_C2", "k_g"):
+        assert getattr(b, key) <= b.sampled[key] * (1 + 10 * mb.CERT_TIGHT_REL), key
+
+
+def test_interval_program_encloses_sampled_values_on_random_boxes():
+    """The interval evaluator's enclosure of M and g of arm3 on random boxes contains the values at random
+    points of each box; degenerate boxes give the numeric value."""
+    plant = plants.load("arm3")
+    q = ca.SX.sym("q", 3)
+    f = ca.Function("f", [q], [ca.vertcat(ca.vec(plant.mass_matrix(q)), plant.gravity_torque(q))])
+    prog = IntervalProgram(f)
+    rng = np.random.default_rng(5)
+    a = rng.uniform(plant.q_min, plant.q_max, (N_BOXES, 3))
+    w = rng.uniform(0.0, 2.0, (N_BOXES, 3))
+    blo, bhi = (a - w / 2).T, (a + w / 2).T
+    (elo, ehi), = prog(blo, bhi)
+    for k in range(N_BOXES):
+        pts = rng.uniform(blo[:, k], bhi[:, k], (N_POINTS, 3))
+        vals = np.array(f.map(N_POINTS)(pts.T))
+        assert np.all(vals >= elo[:, [k]]) and np.all(vals <= ehi[:, [k]])
+    (plo, phi), = prog(a.T, a.T)
+    exact = np.array(f.map(N_BOXES)(a.T))
+    assert np.all(plo <= exact) and np.all(exact <= phi)
+    assert np.allclose(plo, exact, rtol=1e-13, atol=1e-13) and np.allclose(phi, exact, rtol=1e-13, atol=1e-13)
+
+
+def test_interval_sin_cos_closed_forms_and_periodic_inputs():
+    lo, hi = np.array([0.0, -0.1, 3.0, -10.0]), np.array([np.pi, 0.1, 3.2, 10.0])
+    slo, shi = mb._isin(lo, hi)
+    assert shi[0] == 1.0 and slo[0] <= 0.0 <= slo[0] + 1e-15  # sin on [0, pi] = [0, 1]
+    assert slo[3] == -1.0 and shi[3] == 1.0
+    clo, chi = mb._icos(lo, hi)
+    assert chi[1] == 1.0 and clo[1] <= np.cos(0.1)  # cos on [-0.1, 0.1] = [cos 0.1, 1]
+    assert clo[2] <= np.cos(np.pi) + 1e-15 and clo[2] == -1.0  # pi lies in [3, 3.2]
+    q = ca.SX.sym("q", 3)
+    prog = IntervalProgram(ca.Function("f", [q], [ca.vertcat(ca.sin(q[0]) * ca.cos(q[1]), q[2] * ca.sin(q[1]))]))
+    assert prog.periodic_inputs() == (0, 1)

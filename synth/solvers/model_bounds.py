@@ -21,39 +21,72 @@ their derivatives, of |dg_i/dq_j|, scaled by powers of n"):
 * ``k_g  = n max_{i,j,q} |dg_i/dq_j|``
 
 Method: every entry is an explicit CasADi expression of q (derivatives by
-automatic differentiation of the symbolic CRBA/RNEA). The maximum of the
-absolute value of all entries over the box [q_min, q_max] is estimated by
-(a) a grid (full tensor grid for n <= 3, seeded random samples beyond),
-then (b) local maximization (SciPy L-BFGS-B with the CasADi gradient)
-from the best grid points; the eigenvalue range of M the same way (the
-gradient of a simple eigenvalue is ``u' dM/dq_k u``). The result is a lower estimate of the true
-supremum that is exact whenever the maximizer is found (it is for the
-trigonometric terms of serial arms, whose maxima are at interior
-stationary points or at the box's bounds, both reached by (b)).
+automatic differentiation of the symbolic CRBA/RNEA).
+
+*Certified* (the constants the designs use): an interval evaluator over the
+CasADi SX graph (:class:`IntervalProgram`: +, -, x, /, neg, sq, twice,
+sqrt, fabs, sin, cos, each result rounded outward by one ulp, two for sin,
+cos and sqrt, whose libm results are within one ulp) bounds every entry on a
+sub-box of the joint box; a branch and bound (:func:`certified_sup_abs`)
+splits the sub-boxes whose bound exceeds the best value seen at a point
+(sample) by more than :data:`CERT_TIGHT_REL`, within a budget, and returns
+the largest bound of all sub-boxes: an upper bound of the supremum over the
+whole box, whatever the budget (a small budget only makes it looser). The
+eigenvalue range of M the same way, per sub-box by Weyl's inequality on the
+interval matrix ``[M_c - R, M_c + R]``: ``lambda(M) in lambda(M_c) +- ||R||_2``
+(:func:`certified_eig_range`).
+
+*Sampled* (kept as the tightness check, ``ModelBounds.sampled``): the
+maximum of the same entries over (a) a grid (full tensor grid for n <= 3,
+seeded random samples beyond), then (b) local maximization (SciPy L-BFGS-B
+with the CasADi gradient) from the best grid points; a lower estimate of
+the supremum. ``certified >= sampled`` always; their ratio is reported.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
 from scipy.optimize import minimize
 
 
+BOUND_NAMES = ("k_M", "k_C1", "k_C2", "k_g", "m_min", "m_max")
+
+
 @dataclass(frozen=True)
 class ModelBounds:
-    """Property-2 constants of a plant and the mass-matrix eigenvalue range."""
+    """Property-2 constants of a plant and the mass-matrix eigenvalue range.
+
+    The fields are the certified bounds (upper bounds of k_M, k_C1, k_C2,
+    k_g, m_max over the joint box, a lower bound of m_min); ``sampled``
+    holds the same figures as sampled maxima (minimum for m_min), the
+    tightness check. ``eig_certified`` is False when the interval bound of
+    lambda_min(M) found no positive value within the budget (6-joint arms
+    with full-turn joints): m_min is then the sampled minimum (not a
+    certificate), m_max the larger of the sampled and the interval one.
+    """
 
     k_M: float
     k_C1: float
     k_C2: float
     k_g: float
-    m_min: float  # min over q of lambda_min(M(q))
-    m_max: float  # max over q of lambda_max(M(q))
+    m_min: float  # <= min over q of lambda_min(M(q))
+    m_max: float  # >= max over q of lambda_max(M(q))
+    sampled: dict = field(default_factory=dict)
+    boxes: dict = field(default_factory=dict)
+    eig_certified: bool = True
 
     def summary(self) -> dict:
-        return {k: float(getattr(self, k)) for k in ("k_M", "k_C1", "k_C2", "k_g", "m_min", "m_max")}
+        out = {k: float(getattr(self, k)) for k in BOUND_NAMES}
+        if self.sampled:
+            out["sampled"] = {k: float(v) for k, v in self.sampled.items()}
+            out["certified_over_sampled"] = {k: (float(getattr(self, k)) / v if v else float("nan"))
+                                             for k, v in self.sampled.items()}
+            out["boxes"] = dict(self.boxes)
+            out["eig_certified"] = bool(self.eig_certified)
+        return out
 
 
 def _sup_abs(expr: ca.SX, q: ca.SX, lo, hi, *, grid: int, samples: int, rng) -> float:
@@ -117,6 +150,435 @@ def _eig_extreme(fM, fdM, starts, lo, hi, *, sign: float, start: float) -> float
     return float(sign * best)
 
 
+# ----------------------------------------------------------------------------
+# certified bounds: an interval evaluator over the CasADi SX graph
+
+#: the branch and bound stops refining a bound once it is within this fraction
+#: of the best value seen at a point (ours: the 2-link closed forms are then
+#: matched to MODEL_REL_F64 = 1e-9 of verify.tolerances)
+CERT_TIGHT_REL = 1e-10
+#: largest number of sub-boxes evaluated at once (memory: one array per graph node; ours)
+CERT_MAX_BOXES = 20000
+#: sub-boxes evaluated in all by one branch and bound (ours: enough to reach CERT_TIGHT_REL
+#: on 2-3 joints; beyond, the bound is looser and still certified) ...
+CERT_BOX_BUDGET = 60000
+#: ... and at most this many (sub-box x graph instruction) evaluations, so that a large graph
+#: (a 6-joint arm's Christoffel derivatives: ~2e4 instructions) stays well below a second (ours)
+CERT_WORK_BUDGET = 2e7
+#: the mean-value form (with the Jacobian's graph) is used up to this many joints in a group;
+#: beyond, the boxes the budget allows are too wide for its O(width^2) to pay (ours)
+CERT_MVF_MAX_DIMS = 3
+#: the eigenvalue bounds stop refining within this fraction of the sampled extremes: Weyl's
+#: radius term shrinks only linearly with the box, so a tighter target costs many boxes (ours)
+CERT_EIG_TIGHT_REL = 1e-3
+#: sub-boxes per joint of the first partition, by number of joints (ours: ~4000 sub-boxes at most)
+CERT_FIRST_SPLIT = {1: 64, 2: 64, 3: 16, 4: 8, 5: 5, 6: 4}
+
+
+def _down(x, ulps=1):
+    for _ in range(ulps):
+        x = np.nextafter(x, -np.inf)
+    return x
+
+
+def _up(x, ulps=1):
+    for _ in range(ulps):
+        x = np.nextafter(x, np.inf)
+    return x
+
+
+def _imul(alo, ahi, blo, bhi):
+    p = np.stack([alo * blo, alo * bhi, ahi * blo, ahi * bhi])
+    return _down(p.min(axis=0)), _up(p.max(axis=0))
+
+
+def _isin(lo, hi):
+    """sin over [lo, hi] (elementwise): the endpoint values, and +-1 where a peak lies inside."""
+    slo, shi = np.sin(lo), np.sin(hi)
+    out_lo, out_hi = np.minimum(slo, shi), np.maximum(slo, shi)
+    two_pi = 2 * np.pi
+    peak = np.pi / 2 + two_pi * np.ceil((lo - np.pi / 2) / two_pi)
+    trough = -np.pi / 2 + two_pi * np.ceil((lo + np.pi / 2) / two_pi)
+    out_hi = np.where(peak <= hi, 1.0, _up(out_hi, 2))
+    out_lo = np.where(trough <= hi, -1.0, _down(out_lo, 2))
+    return np.clip(out_lo, -1.0, 1.0), np.clip(out_hi, -1.0, 1.0)
+
+
+def _icos(lo, hi):
+    """cos over [lo, hi]: peaks at 2 k pi, troughs at pi + 2 k pi."""
+    clo, chi = np.cos(lo), np.cos(hi)
+    out_lo, out_hi = np.minimum(clo, chi), np.maximum(clo, chi)
+    two_pi = 2 * np.pi
+    peak = two_pi * np.ceil(lo / two_pi)
+    trough = np.pi + two_pi * np.ceil((lo - np.pi) / two_pi)
+    out_hi = np.where(peak <= hi, 1.0, _up(out_hi, 2))
+    out_lo = np.where(trough <= hi, -1.0, _down(out_lo, 2))
+    return np.clip(out_lo, -1.0, 1.0), np.clip(out_hi, -1.0, 1.0)
+
+
+def _idiv(alo, ahi, blo, bhi):
+    if np.any((blo <= 0) & (bhi >= 0)):
+        raise ValueError("interval division by an interval that contains 0 (the expression has a pole in the "
+                         "joint box)")
+    return _imul(alo, ahi, *(_down(1.0 / bhi), _up(1.0 / blo)))
+
+
+class IntervalProgram:
+    """Interval evaluation of a one-input CasADi SX function, vectorized over boxes.
+
+    Parameters
+    ----------
+    f : casadi.Function
+        SX function of one input (q); every output is evaluated.
+
+    Calling it with ``lo, hi`` of shape (n, B) (B boxes) returns, per output,
+    ``(lo, hi)`` arrays of shape (nnz, B) that enclose the output's nonzeros
+    on every box. Each operation's result is rounded outward (module
+    docstring); an operation the evaluator does not know raises ValueError.
+    """
+
+    _UNARY = {ca.OP_NEG: "neg", ca.OP_SQ: "sq", ca.OP_TWICE: "twice", ca.OP_SQRT: "sqrt", ca.OP_FABS: "fabs",
+              ca.OP_SIN: "sin", ca.OP_COS: "cos", ca.OP_ASSIGN: "assign", ca.OP_INV: "inv"}
+    _BINARY = {ca.OP_ADD: "add", ca.OP_SUB: "sub", ca.OP_MUL: "mul", ca.OP_DIV: "div"}
+
+    def __init__(self, f: ca.Function):
+        if f.n_in() != 1:
+            raise ValueError("IntervalProgram: one input (q) expected")
+        self.f = f
+        self.code = []
+        for k in range(f.n_instructions()):
+            op = f.instruction_id(k)
+            if op not in (ca.OP_CONST, ca.OP_INPUT, ca.OP_OUTPUT) and op not in self._UNARY and op not in self._BINARY:
+                raise ValueError(f"IntervalProgram: CasADi operation {op} is not supported by the interval "
+                                 "evaluator (add it to synth.solvers.model_bounds)")
+            const = f.instruction_constant(k) if op == ca.OP_CONST else None
+            self.code.append((op, tuple(f.instruction_input(k)), tuple(f.instruction_output(k)), const))
+        self.nnz = [f.sparsity_out(i).nnz() for i in range(f.n_out())]
+
+    def periodic_inputs(self) -> tuple:
+        """Entries of the input used only as arguments of sin and cos: the outputs are 2 pi-periodic in them.
+
+        A linear scan of the instructions: a work slot holds input entry i
+        from its OP_INPUT until it is written again; any other use of it
+        marks i as not periodic.
+        """
+        n = self.f.sparsity_in(0).nnz()
+        holds = {}  # work slot -> input entry it holds
+        periodic = [True] * n
+        for op, ins, outs, _ in self.code:
+            if op == ca.OP_INPUT:
+                holds[outs[0]] = ins[1]
+                continue
+            reads = ins[:1] if op in self._UNARY or op == ca.OP_OUTPUT else (ins if op in self._BINARY else ())
+            for w in reads:
+                if w in holds and op not in (ca.OP_SIN, ca.OP_COS):
+                    periodic[holds[w]] = False
+            if op != ca.OP_OUTPUT:
+                holds.pop(outs[0], None)
+        return tuple(i for i in range(n) if periodic[i])
+
+    def __call__(self, lo, hi):
+        lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+        B = lo.shape[1]
+        wl, wh = [None] * self.f.sz_w(), [None] * self.f.sz_w()
+        outs = [(np.zeros((m, B)), np.zeros((m, B))) for m in self.nnz]
+        for op, ins, outs_idx, const in self.code:
+            if op == ca.OP_CONST:
+                c = np.full(B, const)
+                wl[outs_idx[0]], wh[outs_idx[0]] = c, c
+            elif op == ca.OP_INPUT:
+                wl[outs_idx[0]], wh[outs_idx[0]] = lo[ins[1]], hi[ins[1]]
+            elif op == ca.OP_OUTPUT:
+                outs[outs_idx[0]][0][outs_idx[1]] = wl[ins[0]]
+                outs[outs_idx[0]][1][outs_idx[1]] = wh[ins[0]]
+            elif op in self._BINARY:
+                al, ah, bl, bh = wl[ins[0]], wh[ins[0]], wl[ins[1]], wh[ins[1]]
+                name = self._BINARY[op]
+                if name == "add":
+                    r = _down(al + bl), _up(ah + bh)
+                elif name == "sub":
+                    r = _down(al - bh), _up(ah - bl)
+                elif name == "mul":
+                    r = _imul(al, ah, bl, bh)
+                else:
+                    r = _idiv(al, ah, bl, bh)
+                wl[outs_idx[0]], wh[outs_idx[0]] = r
+            else:
+                al, ah = wl[ins[0]], wh[ins[0]]
+                name = self._UNARY[op]
+                if name == "neg":
+                    r = -ah, -al
+                elif name == "assign":
+                    r = al, ah
+                elif name == "twice":
+                    r = 2 * al, 2 * ah  # exact in binary floating point
+                elif name == "sq":
+                    m = np.where((al <= 0) & (ah >= 0), 0.0, np.minimum(al * al, ah * ah))
+                    r = _down(m), _up(np.maximum(al * al, ah * ah))
+                elif name == "fabs":
+                    r = np.where((al <= 0) & (ah >= 0), 0.0, np.minimum(np.abs(al), np.abs(ah))), \
+                        np.maximum(np.abs(al), np.abs(ah))
+                elif name == "sqrt":
+                    if np.any(al < 0):
+                        raise ValueError("interval sqrt of an interval reaching below 0")
+                    r = np.maximum(_down(np.sqrt(al), 2), 0.0), _up(np.sqrt(ah), 2)
+                elif name == "inv":
+                    r = _idiv(np.ones_like(al), np.ones_like(ah), al, ah)
+                elif name == "sin":
+                    r = _isin(al, ah)
+                else:
+                    r = _icos(al, ah)
+                wl[outs_idx[0]], wh[outs_idx[0]] = r
+        return outs
+
+
+def _first_partition(lo, hi, max_boxes=None):
+    """Uniform sub-boxes of the joint box: (n, B) lower and upper corners (at most ``max_boxes``)."""
+    n = len(lo)
+    k = CERT_FIRST_SPLIT.get(n, 3)
+    if max_boxes is not None:
+        k = max(1, min(k, int(np.floor(max(max_boxes, 1) ** (1.0 / n)))))
+    edges = [np.linspace(lo[i], hi[i], k + 1) for i in range(n)]
+    idx = np.stack(np.meshgrid(*[np.arange(k)] * n, indexing="ij"), -1).reshape(-1, n)
+    blo = np.array([edges[i][idx[:, i]] for i in range(n)])
+    bhi = np.array([edges[i][idx[:, i] + 1] for i in range(n)])
+    return blo, bhi
+
+
+def _split(blo, bhi):
+    """Halve each box along its widest side: twice as many boxes."""
+    w = bhi - blo
+    j = np.argmax(w, axis=0)
+    B = blo.shape[1]
+    mid = blo[j, np.arange(B)] + 0.5 * w[j, np.arange(B)]
+    lo1, hi1, lo2, hi2 = blo.copy(), bhi.copy(), blo.copy(), bhi.copy()
+    hi1[j, np.arange(B)] = mid
+    lo2[j, np.arange(B)] = mid
+    return np.hstack([lo1, lo2]), np.hstack([hi1, hi2])
+
+
+def _dependent_joints(expr: ca.SX, q: ca.SX) -> tuple:
+    """Indices of the joints a (scalar) expression depends on."""
+    return tuple(i for i in range(q.shape[0]) if ca.depends_on(expr, q[i]))
+
+
+def _sub_box(lo, hi, dims):
+    """The joint box restricted to ``dims`` (the other joints do not enter the expression)."""
+    return np.asarray(lo, float)[list(dims)], np.asarray(hi, float)[list(dims)]
+
+
+class MeanValueForm:
+    """Enclosure of a vector expression on boxes: natural interval extension intersected with the mean-value form.
+
+    ``F(X) subset f(c) + J(X) (X - c)`` (c the box's midpoint, J the
+    Jacobian's interval extension) overestimates by O(width^2) where the
+    natural extension overestimates by O(width): near a maximum, where the
+    branch and bound needs tight boxes, it keeps their number small.
+    """
+
+    def __init__(self, flat: ca.SX, qs: ca.SX, *, mean_value: bool = True):
+        self.f = IntervalProgram(ca.Function("f", [qs], [flat]))
+        self.J = IntervalProgram(ca.Function("J", [qs], [ca.densify(ca.jacobian(flat, qs))])) if mean_value else None
+        self.m, self.d = flat.shape[0], qs.shape[0]
+        self.work = len(self.f.code) * (2 if mean_value else 1) + (len(self.J.code) if mean_value else 0)
+
+    def __call__(self, blo, bhi):
+        (nlo, nhi), = self.f(blo, bhi)
+        if self.J is None:
+            return nlo, nhi
+        c = 0.5 * (blo + bhi)
+        (clo, chi), = self.f(c, c)  # f(c), enclosed with outward rounding
+        (jlo, jhi), = self.J(blo, bhi)  # (m*d, B), column-major: entry (i, k) at k*m + i
+        lo, hi = clo, chi
+        for k in range(self.d):
+            dlo, dhi = _down(blo[k] - c[k]), _up(bhi[k] - c[k])
+            tlo, thi = _imul(jlo[k * self.m:(k + 1) * self.m], jhi[k * self.m:(k + 1) * self.m], dlo, dhi)
+            lo, hi = _down(lo + tlo), _up(hi + thi)
+        return np.maximum(lo, nlo), np.minimum(hi, nhi)
+
+
+def _one_period(prog, lo, hi):
+    """The box with every side longer than 2 pi, in which the program is periodic, cut to [-pi, pi]."""
+    lo, hi = np.array(lo, float), np.array(hi, float)
+    for i in prog.periodic_inputs():
+        if hi[i] - lo[i] >= 2 * np.pi:
+            lo[i], hi[i] = -np.pi, np.pi
+    return lo, hi
+
+
+def _bnb_sup_abs(flat: ca.SX, qs: ca.SX, lo, hi, lower: float) -> tuple:
+    """Branch and bound of max |flat_i| over the box of the symbols ``qs`` (all of which flat depends on).
+
+    Stops when every box's bound is within CERT_TIGHT_REL of the best value
+    found at a point, or when the budget (CERT_MAX_BOXES at once,
+    CERT_BOX_BUDGET in all) is spent; the result is the largest bound of
+    all boxes either way (certified, looser when the budget ran out).
+    """
+    enclose = MeanValueForm(flat, qs, mean_value=qs.shape[0] <= CERT_MVF_MAX_DIMS)
+    fnum = ca.Function("fn", [qs], [flat])
+    lo, hi = _one_period(enclose.f, lo, hi)
+    budget = min(CERT_BOX_BUDGET, int(CERT_WORK_BUDGET // enclose.work))
+    blo, bhi = _first_partition(lo, hi, max_boxes=budget // 4)
+    best_point = float(lower)
+    settled, evaluated = 0.0, 0
+    while True:
+        elo, ehi = enclose(blo, bhi)
+        evaluated += blo.shape[1]
+        ub = np.maximum(np.abs(elo), np.abs(ehi)).max(axis=0)  # per box
+        mid = 0.5 * (blo + bhi)
+        best_point = max(best_point, float(np.abs(np.array(fnum.map(mid.shape[1])(mid))).max()))
+        open_ = ub > best_point * (1 + CERT_TIGHT_REL)
+        if np.any(~open_):
+            settled = max(settled, float(ub[~open_].max()))
+        n_open = int(open_.sum())
+        if n_open == 0:
+            return settled, evaluated
+        if 2 * n_open > CERT_MAX_BOXES or evaluated + 2 * n_open > budget:
+            return max(settled, float(ub[open_].max())), evaluated
+        blo, bhi = _split(blo[:, open_], bhi[:, open_])
+
+
+def certified_sup_abs(expr: ca.SX, q: ca.SX, lo, hi, *, lower: float = 0.0) -> tuple:
+    """An upper bound of max over q in [lo, hi] of max_i |expr_i(q)| (branch and bound on intervals).
+
+    The entries are grouped by the joints they depend on, and each group is
+    bounded over the box of those joints only (an entry that does not
+    depend on a joint is constant along it: splitting there only costs).
+
+    Parameters
+    ----------
+    expr, q : casadi.SX
+    lo, hi : array_like
+        The joint box.
+    lower : float
+        A value the supremum is known to reach (e.g. a sampled maximum): boxes
+        whose bound is within CERT_TIGHT_REL of the best known value are not
+        refined further.
+
+    Returns
+    -------
+    (float, int)
+        The certified upper bound and the number of sub-boxes evaluated.
+    """
+    flat = ca.vec(ca.SX(expr))
+    groups = {}
+    for i in range(flat.shape[0]):
+        e = flat[i]
+        if e.is_zero():
+            continue
+        groups.setdefault(_dependent_joints(e, q), []).append(e)
+    best, evaluated = 0.0, 0
+    for dims, entries in groups.items():
+        if not dims:  # constants
+            best = max(best, float(np.abs(np.array(ca.evalf(ca.vertcat(*entries)))).max()))
+            continue
+        qs = ca.vertcat(*[q[i] for i in dims])  # elements of a symbolic vector are symbols themselves
+        sub = ca.vertcat(*entries)
+        blo, bhi = _sub_box(lo, hi, dims)
+        ub, nb = _bnb_sup_abs(sub, qs, blo, bhi, lower)
+        best, evaluated = max(best, ub), evaluated + nb
+    return best, evaluated
+
+
+#: relative slack for the floating-point eigenvalues of the midpoint matrices and the
+#: spectral norms of the radius matrices (LAPACK's backward error is a small multiple of
+#: n eps ||M||; ours: 64 n eps, far above it)
+EIG_SLACK_EPS = 64
+
+
+def _blocks(M: ca.SX) -> list:
+    """Index sets of the diagonal blocks of M (connected components of its structural nonzeros)."""
+    n = M.shape[0]
+    parent = list(range(n))
+
+    def root(i):
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    for i in range(n):
+        for j in range(i + 1, n):
+            if not ca.SX(M[i, j]).is_zero() or not ca.SX(M[j, i]).is_zero():
+                parent[root(i)] = root(j)
+    comps = {}
+    for i in range(n):
+        comps.setdefault(root(i), []).append(i)
+    return list(comps.values())
+
+
+def _eig_box_bounds(prog, blo, bhi, m):
+    """Per box: lower bound of lambda_min and upper bound of lambda_max of the m x m interval matrix (Weyl)."""
+    eps = np.finfo(float).eps
+    (elo, ehi), = prog(blo, bhi)
+    mid = 0.5 * (elo + ehi)  # (m*m, B), column-major entries
+    rad = _up(np.maximum(ehi - mid, mid - elo))
+    Mc = mid.T.reshape(-1, m, m).transpose(0, 2, 1)
+    R = rad.T.reshape(-1, m, m).transpose(0, 2, 1)
+    Mc = 0.5 * (Mc + Mc.transpose(0, 2, 1))
+    w = np.linalg.eigvalsh(Mc)
+    r = np.linalg.norm(R, 2, axis=(1, 2))
+    slack = EIG_SLACK_EPS * m * eps * (np.abs(w).max(axis=1) + r)
+    return w[:, 0] - r - slack, w[:, -1] + r + slack
+
+
+def _bnb_eig(prog, lo, hi, m, *, sign, known) -> tuple:
+    """Certified min (sign = +1) of lambda_min, or max (sign = -1) of lambda_max, over the box."""
+    budget = min(CERT_BOX_BUDGET, int(CERT_WORK_BUDGET // len(prog.code)))
+    blo, bhi = _first_partition(lo, hi, max_boxes=budget // 4)
+    settled, evaluated = np.inf, 0
+    target = known * (1 - CERT_EIG_TIGHT_REL) if sign > 0 else -known * (1 + CERT_EIG_TIGHT_REL)
+    while True:
+        bmin, bmax = _eig_box_bounds(prog, blo, bhi, m)
+        evaluated += blo.shape[1]
+        val = bmin if sign > 0 else -bmax  # minimised
+        open_ = val < target
+        if np.any(~open_):
+            settled = min(settled, float(val[~open_].min()))
+        n_open = int(open_.sum())
+        if n_open == 0 or 2 * n_open > CERT_MAX_BOXES or evaluated + 2 * n_open > budget:
+            break
+        blo, bhi = _split(blo[:, open_], bhi[:, open_])
+    worst = min(settled, float(val[open_].min()) if np.any(open_) else np.inf)
+    return sign * worst, evaluated
+
+
+def certified_eig_range(M: ca.SX, q: ca.SX, lo, hi, *, lower_min: float, upper_max: float) -> tuple:
+    """A lower bound of min_q lambda_min(M(q)) and an upper bound of max_q lambda_max(M(q)) over the box.
+
+    M is split into its diagonal blocks (structural zeros; the eigenvalues of
+    M are those of its blocks) and each block is bounded over the joints it
+    depends on. Per sub-box, with the interval matrix ``[M_c - R, M_c + R]``
+    of the entries, Weyl's inequality gives ``lambda_i(M) in lambda_i(M_c)
+    +- ||R||_2`` (``|M - M_c| <= R`` entrywise, so ``||M - M_c||_2 <=
+    ||R||_2``). Boxes whose bound is not within CERT_TIGHT_REL of the
+    sampled extremes (``lower_min``, ``upper_max``) are halved, within the
+    budget.
+
+    Returns
+    -------
+    (float, float, int)
+        m_min (certified lower), m_max (certified upper), sub-boxes evaluated.
+    """
+    M = ca.SX(M)
+    m_min, m_max, evaluated = np.inf, -np.inf, 0
+    for idx in _blocks(M):
+        Mb = M[idx, idx]
+        m = len(idx)
+        dims = tuple(sorted({d for i in range(m) for j in range(m) for d in _dependent_joints(Mb[i, j], q)}))
+        if not dims:
+            w = np.linalg.eigvalsh(np.array(ca.evalf(Mb), float))
+            m_min, m_max = min(m_min, float(w[0])), max(m_max, float(w[-1]))
+            continue
+        qs = ca.vertcat(*[q[i] for i in dims])
+        prog = IntervalProgram(ca.Function("M", [qs], [ca.densify(ca.vec(Mb))]))
+        blo, bhi = _one_period(prog, *_sub_box(lo, hi, dims))
+        lo_b, e1 = _bnb_eig(prog, blo, bhi, m, sign=+1, known=lower_min)
+        hi_b, e2 = _bnb_eig(prog, blo, bhi, m, sign=-1, known=upper_max)
+        m_min, m_max, evaluated = min(m_min, lo_b), max(m_max, hi_b), evaluated + e1 + e2
+    return m_min, m_max, evaluated
+
+
 def model_bounds(plant, *, grid: int = 41, samples: int = 4000, seed: int = 0) -> ModelBounds:
     """Compute k_M, k_C1, k_C2, k_g and the range of eig(M) over the joint box.
 
@@ -143,10 +605,9 @@ def model_bounds(plant, *, grid: int = 41, samples: int = 4000, seed: int = 0) -
     dg = ca.jacobian(g, q)
     lo, hi = np.asarray(plant.q_min), np.asarray(plant.q_max)
     kw = dict(grid=grid, samples=samples, rng=rng)
-    k_M = n ** 2 * _sup_abs(dM, q, lo, hi, **kw)
-    k_C1 = n ** 2 * _sup_abs(chris, q, lo, hi, **kw)
-    k_C2 = n ** 3 * _sup_abs(dchris, q, lo, hi, **kw)
-    k_g = n * _sup_abs(dg, q, lo, hi, **kw)
+    # sampled (lower estimates): the tightness check
+    sampled = {"k_M": n ** 2 * _sup_abs(dM, q, lo, hi, **kw), "k_C1": n ** 2 * _sup_abs(chris, q, lo, hi, **kw),
+               "k_C2": n ** 3 * _sup_abs(dchris, q, lo, hi, **kw), "k_g": n * _sup_abs(dg, q, lo, hi, **kw)}
     # eigenvalue range of M: sampled (M > 0 is checked there), then refined like the maxima above
     fM = ca.Function("M", [q], [M])
     fdM = ca.Function("dM", [q], [dM])
@@ -159,7 +620,21 @@ def model_bounds(plant, *, grid: int = 41, samples: int = 4000, seed: int = 0) -
     if eigs.min() <= 0:
         raise ValueError(f"{plant.name}: the mass matrix is not positive definite somewhere in the joint range "
                          "(check the URDF inertias: every moving link needs mass and inertia)")
-    m_min = _eig_extreme(fM, fdM, pts[np.argsort(eigs[:, 0])[:EIG_STARTS]], lo, hi, sign=1.0, start=eigs[:, 0].min())
-    m_max = _eig_extreme(fM, fdM, pts[np.argsort(eigs[:, -1])[::-1][:EIG_STARTS]], lo, hi, sign=-1.0,
-                         start=eigs[:, -1].max())
-    return ModelBounds(k_M=k_M, k_C1=k_C1, k_C2=k_C2, k_g=k_g, m_min=m_min, m_max=m_max)
+    sampled["m_min"] = _eig_extreme(fM, fdM, pts[np.argsort(eigs[:, 0])[:EIG_STARTS]], lo, hi, sign=1.0,
+                                    start=eigs[:, 0].min())
+    sampled["m_max"] = _eig_extreme(fM, fdM, pts[np.argsort(eigs[:, -1])[::-1][:EIG_STARTS]], lo, hi, sign=-1.0,
+                                    start=eigs[:, -1].max())
+    # certified: interval branch and bound over the same expressions
+    scale = {"k_M": n ** 2, "k_C1": n ** 2, "k_C2": n ** 3, "k_g": n}
+    certified, boxes = {}, {}
+    for key, expr in (("k_M", dM), ("k_C1", chris), ("k_C2", dchris), ("k_g", dg)):
+        ub, nb = certified_sup_abs(expr, q, lo, hi, lower=sampled[key] / scale[key])
+        certified[key], boxes[key] = scale[key] * ub, nb
+    m_min, m_max, boxes["eig"] = certified_eig_range(M, q, lo, hi, lower_min=sampled["m_min"],
+                                                     upper_max=sampled["m_max"])
+    eig_certified = bool(m_min > 0)
+    if not eig_certified:  # the budget's sub-boxes are too wide for Weyl's bound: report the sampled range
+        boxes["eig_interval_bound"] = [float(m_min), float(m_max)]
+        m_min, m_max = sampled["m_min"], max(sampled["m_max"], m_max)
+    return ModelBounds(m_min=m_min, m_max=m_max, sampled=sampled, boxes=boxes, eig_certified=eig_certified,
+                       **certified)

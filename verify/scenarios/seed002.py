@@ -66,6 +66,47 @@ def circle_metrics(runs: dict, compared, dyn, plant, tool_frame: str) -> dict:
     return out
 
 
+def bounds_figures(design) -> dict:
+    """The Kelly constants of a pd_feedforward design, certified beside sampled, and its gains against both.
+
+    Empty for a design without model bounds. ``k_h = k_M a_sup + k_C2 v_sup^2 + k_g``
+    (the uniqueness bound of seed 002 Sec. III-A) is formed from either set.
+    """
+    b = getattr(design, "bounds", None)
+    if b is None or not getattr(b, "sampled", None):
+        return {}
+    names = ("k_M", "k_C1", "k_C2", "k_g", "m_min", "m_max")
+    cert = {k: float(getattr(b, k)) for k in names}
+    samp = {k: float(b.sampled[k]) for k in names}
+
+    def k_h(c):
+        return c["k_M"] * design.a_sup + c["k_C2"] * design.v_sup ** 2 + c["k_g"]
+
+    kp_min = float(np.linalg.eigvalsh(np.asarray(design.Kp, float)).min())
+    return {"certified": cert, "sampled": samp, "certified_over_sampled": {k: cert[k] / samp[k] for k in names},
+            "eig_certified": bool(b.eig_certified), "kp_min": kp_min, "k_h_certified": k_h(cert),
+            "k_h_sampled": k_h(samp), "kp_above_certified_k_h": bool(kp_min > k_h(cert))}
+
+
+def bounds_report(sm) -> list:
+    """Markdown: the certified and the sampled Kelly constants side by side, and the gains against them."""
+    f = sm.get("model_bounds") or {}
+    if not f:
+        return []
+    lines = ["### Kelly's constants (seed 002 Property 2): certified beside sampled", "",
+             "| constant | certified (interval branch and bound) | sampled maximum (grid + local ascent) | "
+             "certified / sampled |", "|---|---|---|---|"]
+    for k in ("k_M", "k_C1", "k_C2", "k_g", "m_min", "m_max"):
+        lines.append(f"| {k} | {f['certified'][k]:.10g} | {f['sampled'][k]:.10g} | "
+                     f"{f['certified_over_sampled'][k]:.10g} |")
+    lines += ["", f"The gains are checked against the certified constants: λmin(Kp) = {f['kp_min']:.6g} "
+              f"{'>' if f['kp_above_certified_k_h'] else '<='} k_h = {f['k_h_certified']:.6g} N m/rad "
+              f"(from the sampled constants k_h would be {f['k_h_sampled']:.6g}). m_min, m_max are "
+              + ("certified too." if f["eig_certified"] else "the sampled minimum and the interval maximum (the "
+                 "interval lower bound of eig(M) was not positive within the budget)."), ""]
+    return lines
+
+
 def plot_path(runs: dict, compared, reference, dyn, n: int, tool_frame: str, out_dir) -> list:
     """The tool's path of every run against the desired circle (seed 002, Fig. 4)."""
     import matplotlib
@@ -130,8 +171,10 @@ def make(plant, law, design, *, reference, **options) -> Scenario:
         x0=np.concatenate([q0, np.zeros(n)]), reference=reference.r, simulator=sim,
         desired=lambda t: reference.sample(t)[0], output=lambda x: x[:n],
         output_names=tuple(f"{j} (rad)" for j in plant.joint_names),
-        extra_metrics=lambda runs, compared: circle_metrics(runs, compared, dyn, plant, tool_frame),
-        extra_report=lambda sm: limit_report_lines(sm.get("joint_limits", {}), mode=mode, reason=reason),
+        extra_metrics=lambda runs, compared: {**circle_metrics(runs, compared, dyn, plant, tool_frame),
+                                              "model_bounds": bounds_figures(design)},
+        extra_report=lambda sm: bounds_report(sm) + limit_report_lines(sm.get("joint_limits", {}), mode=mode,
+                                                                      reason=reason),
         extra_plots=lambda runs, compared, out_dir: plot_path(runs, compared, reference, dyn, n, tool_frame,
                                                               out_dir),
         checks=lambda runs, metrics: limit_checks(runs, plant, mode=mode, reason=reason),
