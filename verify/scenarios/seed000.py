@@ -8,20 +8,29 @@ from small functions:
 * ``experiment = "section6"``: the 3-DOF manipulator holds the constant
   reference ``[pi, 3pi/4, 5pi/9]`` rad under the disturbance
   ``w(t) = [pi cos 2pi t, pi cos 4pi t, pi cos 6pi t]`` N m (Section 6).
-  The design file's ``compare_with`` names the continuous-time H-infinity
-  design; the pipeline runs it in this scenario and hands it to the hooks
-  as ``compared``: speed, rejection and running MSE of both (Fig. 9), the
-  joint positions of both (Fig. 8), and the paper's claim answered from
-  the Block Control side (metrics, not checks: a "no" describes the
-  paper's claim, it does not fail the build).
+  The law's command ramps to the reference from the start state over
+  ``reference_ramp`` s (ours: the paper gives no start state, and the bare
+  step from rest at q = 0 saturates tau and takes the arm out of its range;
+  the ``[[variants]]`` of arm3_hinf_block show it); the errors, MSE and rise
+  time are to the paper's constant reference. The design file's
+  ``compare_with`` names the comparison designs (a list: the gravity-
+  compensated H-infinity regulator of the cited form and a computed-torque
+  H-infinity law); the pipeline runs each in this scenario and hands them
+  to the hooks (``compared`` and ``compared.others``): speed, rejection and
+  running MSE of all (Fig. 9), the joint positions (Fig. 8), and the
+  paper's claims answered from the Block Control side against each
+  (metrics, not checks: a "no" describes the paper's claim, it does not
+  fail the build). Every robot run's joint range, velocity and torque
+  limits are checks (:func:`verify.scenarios.joint_tracking.limit_checks`).
 * ``experiment = "section5"``: the 6-DOF biped tracks the walking
   reference of the design file's ``[reference]`` table under the printed
   disturbance ``f = [0.1 0.2 0.3 0.3 0.2 0.1]`` N m on 0-5 s and 10-15 s
   (Section 5, Figs. 2-6).
 
-Not in the text (our choices, stated in the report): initial states,
-the duration of Section 6, the integrator (RK4, ``substeps`` per period,
-zero-order hold), the settling band and the steady-state window.
+Not in the text (our choices, stated in the report): initial states, the
+command's ramp, the duration of Section 6, the integrator (RK4,
+``substeps`` per period, zero-order hold), the settling band and the
+steady-state window.
 """
 
 from __future__ import annotations
