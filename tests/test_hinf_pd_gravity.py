@@ -88,7 +88,7 @@ def test_refusals(arm3):
     with pytest.raises(DesignError, match="sampled at 100 Hz is unstable"):
         hpg.design(arm3, rate_hz=100.0, bandwidth=200.0, samples=10)
     with pytest.raises(DesignError, match="HJI matrix Q positive definite"):
-        hpg.design(arm3, rate_hz=100.0, rho=5.0, samples=10)
+        hpg.design(arm3, rate_hz=100.0, bandwidth=1.0, samples=10)  # eps kp > rho^2/2 and P_V > 0 clash
     for bad in ({"gamma": -1.0}, {"bandwidth": float("nan")}, {"damping": "1"}, {"samples": 0}, {"kp": 3.0}):
         with pytest.raises(OptionError):
             hpg.design(arm3, rate_hz=100.0, **bad)

@@ -67,7 +67,8 @@ H-infinity level enters the gains through this damping floor, so we take
 configuration of the joint box (with the other joints free), and ``w`` the
 option ``bandwidth`` (ours).
 
-What design() checks numerically (a failure raises DesignError):
+What design() checks numerically (a failure raises DesignError; m_min,
+m_max, k_C1 are the certified bounds of :func:`synth.solvers.model_bounds.model_bounds`):
 
 1. eps: searched on a grid in ``(0, sqrt(kp m_min) / m_max)`` for the
    largest ``lambda_min(Q)``; ``Q > 0`` and ``P_V > 0`` re-checked by
@@ -307,7 +308,6 @@ def design(plant, *, rate_hz: float, **options) -> HinfPdGravityDesign:
     rate_hz = RATE_HZ.check(rate_hz)
     opt = OPTIONS.validate(options)
     gamma, rho, w, zeta = opt["gamma"], opt["rho"], opt["bandwidth"], opt["damping"]
-    mb = model_bounds(plant)
     configs = _configurations(plant)
     fM = plant.mass_matrix.map(len(configs))
     n = plant.nq
@@ -317,6 +317,13 @@ def design(plant, *, rate_hz: float, **options) -> HinfPdGravityDesign:
     kappa = 1 / (2 * gamma ** 2) + rho ** 2 / 2
     kp = w ** 2 * m_j
     kv = 2 * zeta * w * m_j + kappa
+    # the sampled-data check first: it needs no model constants (check 3)
+    rho_s = sampled_radius(Ms, kp, kv, 1.0 / rate_hz)
+    if rho_s >= 1.0:
+        raise DesignError(f"hinf_pd_gravity: the loop sampled at {rate_hz:g} Hz is unstable at some configuration "
+                          f"of the joint box (spectral radius {rho_s:.4f} >= 1): lower bandwidth (now {w:g} rad/s) "
+                          "or raise rate_hz")
+    mb = model_bounds(plant)
     consts = dict(kp=float(kp.min()), kv=float(kv.min()), kv_max=float(kv.max()), gamma=gamma, rho=rho,
                   m_min=mb.m_min, m_max=mb.m_max, k_c1=mb.k_C1)
     eps, qm, pm = search_eps(**consts)
@@ -330,11 +337,6 @@ def design(plant, *, rate_hz: float, **options) -> HinfPdGravityDesign:
     if res[k] > HJI_ROUNDOFF_REL * scale[k]:
         raise DesignError(f"hinf_pd_gravity: the sampled HJI check fails at state {k}: H + lambda_min(Q)(psi^2 + "
                           f"|v|^2) = {res[k]:.3g} > 0 (the model constants do not bound this plant; a bug to report)")
-    rho_s = sampled_radius(Ms, kp, kv, 1.0 / rate_hz)
-    if rho_s >= 1.0:
-        raise DesignError(f"hinf_pd_gravity: the loop sampled at {rate_hz:g} Hz is unstable at some configuration "
-                          f"of the joint box (spectral radius {rho_s:.4f} >= 1): lower bandwidth (now {w:g} rad/s) "
-                          "or raise rate_hz")
     return HinfPdGravityDesign(plant=plant, rate_hz=rate_hz, gamma=gamma, rho=rho, bandwidth=w, damping=zeta,
                                kp=kp, kv=kv, kappa=kappa, bounds=mb.summary(), eps=eps, q_min_eig=qm,
                                pv_min_eig=pm, hji_worst=float(res.max()), hji_samples=int(len(res)),

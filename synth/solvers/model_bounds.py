@@ -579,16 +579,28 @@ def certified_eig_range(M: ca.SX, q: ca.SX, lo, hi, *, lower_min: float, upper_m
     return m_min, m_max, evaluated
 
 
-def model_bounds(plant, *, grid: int = 41, samples: int = 4000, seed: int = 0) -> ModelBounds:
-    """Compute k_M, k_C1, k_C2, k_g and the range of eig(M) over the joint box.
+def model_bounds(plant, *, grid: int = 21, samples: int = 4000, seed: int = 0) -> ModelBounds:
+    """Certified k_M, k_C1, k_C2, k_g and range of eig(M) over the joint box, with the sampled ones.
 
     Parameters
     ----------
     plant : plants.RigidBodyPlant
     grid : int
-        Points per joint for the tensor grid (n <= 3).
+        Points per joint of the sampled estimate's tensor grid (n <= 3; ours:
+        21, the local ascent from the best points finds the maxima).
     samples : int
-        Random samples for n > 3 (seeded by ``seed``).
+        Random samples of the sampled estimate for n > 3 (seeded by ``seed``).
+
+    Returns
+    -------
+    ModelBounds
+        The certified bounds (module docstring), ``sampled`` beside them.
+
+    Raises
+    ------
+    ValueError
+        M is not positive definite at a sampled point, or the model uses an
+        operation the interval evaluator does not know.
     """
     n = plant.nq
     rng = np.random.default_rng(seed)
