@@ -383,18 +383,19 @@ class MeanValueForm:
         self.work = len(self.f.code) * (2 if mean_value else 1) + (len(self.J.code) if mean_value else 0)
 
     def __call__(self, blo, bhi):
+        """``(lo, hi, clo, chi)``: the enclosure on each box, and that of f at each box's midpoint."""
         (nlo, nhi), = self.f(blo, bhi)
-        if self.J is None:
-            return nlo, nhi
         c = 0.5 * (blo + bhi)
         (clo, chi), = self.f(c, c)  # f(c), enclosed with outward rounding
+        if self.J is None:
+            return nlo, nhi, clo, chi
         (jlo, jhi), = self.J(blo, bhi)  # (m*d, B), column-major: entry (i, k) at k*m + i
         lo, hi = clo, chi
         for k in range(self.d):
             dlo, dhi = _down(blo[k] - c[k]), _up(bhi[k] - c[k])
             tlo, thi = _imul(jlo[k * self.m:(k + 1) * self.m], jhi[k * self.m:(k + 1) * self.m], dlo, dhi)
             lo, hi = _down(lo + tlo), _up(hi + thi)
-        return np.maximum(lo, nlo), np.minimum(hi, nhi)
+        return np.maximum(lo, nlo), np.minimum(hi, nhi), clo, chi
 
 
 def _one_period(prog, lo, hi):
@@ -415,18 +416,17 @@ def _bnb_sup_abs(flat: ca.SX, qs: ca.SX, lo, hi, lower: float) -> tuple:
     all boxes either way (certified, looser when the budget ran out).
     """
     enclose = MeanValueForm(flat, qs, mean_value=qs.shape[0] <= CERT_MVF_MAX_DIMS)
-    fnum = ca.Function("fn", [qs], [flat])
     lo, hi = _one_period(enclose.f, lo, hi)
     budget = min(CERT_BOX_BUDGET, int(CERT_WORK_BUDGET // enclose.work))
     blo, bhi = _first_partition(lo, hi, max_boxes=budget // 4)
     best_point = float(lower)
     settled, evaluated = 0.0, 0
     while True:
-        elo, ehi = enclose(blo, bhi)
+        elo, ehi, clo, chi = enclose(blo, bhi)
         evaluated += blo.shape[1]
         ub = np.maximum(np.abs(elo), np.abs(ehi)).max(axis=0)  # per box
-        mid = 0.5 * (blo + bhi)
-        best_point = max(best_point, float(np.abs(np.array(fnum.map(mid.shape[1])(mid))).max()))
+        # a value the supremum certainly reaches: |f| at a midpoint is at least the enclosure's distance from 0
+        best_point = max(best_point, float(np.maximum(np.maximum(clo, -chi), 0.0).max()))
         open_ = ub > best_point * (1 + CERT_TIGHT_REL)
         if np.any(~open_):
             settled = max(settled, float(ub[~open_].max()))
