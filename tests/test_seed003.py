@@ -190,6 +190,9 @@ def test_checks_pass_on_the_blf_run(scenario, runs, metrics, blf_parts):
     assert all(c.passed for c in checks), [c.figures for c in checks]
     b = metrics["barrier"]["numpy"]
     assert b["samples_outside"] == 0 and b["samples_clipped"] == 0 and b["adaptive_gain_finite"]
+    jr = metrics["joint_range"]["numpy"]  # the closest approach to a joint bound, in degrees, negative inside
+    assert jr["worst_excursion_deg"] == pytest.approx(-math.degrees(jr["position"]["closest"]["margin"]))
+    assert jr["worst_excursion_deg"] < 0 and jr["inside"]
     assert 0 < b["margin_min"] < 1
     # K(t) replayed along the numpy run is the controller's own state
     _, law = blf_parts

@@ -221,6 +221,16 @@ def table_ii(traj, joints: dict) -> dict:
     return out
 
 
+def joint_range_figures(traj, plant) -> dict:
+    """:func:`verify.metrics.joint_limit_figures` of a run, and its worst position excursion in degrees.
+
+    ``worst_excursion_deg`` (negative: the closest approach to a bound,
+    inside the range) is the figure the biped designs' golden files pin.
+    """
+    figs = joint_limit_figures(traj, plant)
+    return {**figs, "worst_excursion_deg": float(np.degrees(-figs["position"]["closest"]["margin"]))}
+
+
 def adaptive_gain(law, traj) -> np.ndarray:
     """K(t) diagonals along a run, replayed with ``law.numpy_step`` on the run's (x, r).
 
@@ -301,13 +311,13 @@ def extra_metrics(runs, compared, *, plant, law, design, joints) -> dict:
            "comparison": None}
     for label, traj in runs.items():
         out["table_ii"][label] = table_ii(traj, joints)
-        out["joint_range"][label] = joint_limit_figures(traj, plant)
+        out["joint_range"][label] = joint_range_figures(traj, plant)
         if isinstance(design, BLFDesign):
             out["barrier"][label] = barrier_figures(traj, law, design)
     if compared is not None:
         out["compared"] = {"design": compared.design_name, "family": compared.family}
         out["table_ii"]["compared"] = table_ii(compared.trajectory, joints)
-        out["joint_range"]["compared"] = joint_limit_figures(compared.trajectory, plant)
+        out["joint_range"]["compared"] = joint_range_figures(compared.trajectory, plant)
         if isinstance(compared.design, BLFDesign):
             out["barrier_compared"] = barrier_figures(compared.trajectory, compared.law, compared.design)
         own = out["table_ii"].get("numpy", next(iter(out["table_ii"].values())))
@@ -446,5 +456,5 @@ def extra_plots(runs, compared, out_dir, *, plant, law, design, joints) -> list:
 
 
 __all__ = ["OPTIONS", "PAPER_RATIOS_TEXT", "PAPER_TABLE_II", "TABLE_II_JOINTS", "adaptive_gain", "barrier_figures",
-           "checks", "comparison", "extra_metrics", "extra_plots", "extra_report", "make",
+           "checks", "comparison", "extra_metrics", "extra_plots", "extra_report", "joint_range_figures", "make",
            "table_ii"]
