@@ -188,8 +188,9 @@ def _up(x, ulps=1):
 
 
 def _imul(alo, ahi, blo, bhi):
-    p = np.stack([alo * blo, alo * bhi, ahi * blo, ahi * bhi])
-    return _down(p.min(axis=0)), _up(p.max(axis=0))
+    p1, p2, p3, p4 = alo * blo, alo * bhi, ahi * blo, ahi * bhi
+    return (_down(np.minimum(np.minimum(p1, p2), np.minimum(p3, p4))),
+            _up(np.maximum(np.maximum(p1, p2), np.maximum(p3, p4))))
 
 
 def _isin(lo, hi):
