@@ -21,16 +21,17 @@ from tests.foreign_robots import erd_urdf
 #: the robot-law families (x = [q, v], r = [q_d, v_d, a_d], u = tau)
 ROBOT_FAMILIES = ("pd_feedforward", "hinf_block", "hinf_continuous", "blf", "pid")
 
-#: loop rate of each family on the UR5 (ours). pd_feedforward: the Kelly-certified gains on the UR5's
-#: +-2 pi joint box are Kp ~ 4200 N m/rad, Kv ~ 280 N m s/rad on every joint, and the wrists weigh
-#: ~0.016 kg m^2: the sampled loop is unstable below ~10 kHz (the design's own sampled-data check)
+#: loop rate of each family on the UR5 (ours). pd_feedforward: with the certified model constants of
+#: the UR5's +-2 pi joint box (synth.solvers.model_bounds: 5-17x the sampled maxima within the interval
+#: budget) the Kelly gains are Kp ~ 2.3e4 N m/rad, Kv ~ 2600 N m s/rad on every joint, and the wrists
+#: weigh ~0.016 kg m^2: the sampled loop is unstable below ~100 kHz (the design's own sampled-data check)
 #: hinf_block: seed 000's delta = 0.01 s; at 1 kHz its step divides by delta^2 = 1e-6 (synth/laws/hinf_block.py),
 #: and the float32 C then differs from the double numpy step by ~1e-3 of the torque scale (the
 #: per-step gate refuses it, measured 1.1e-3 against 1e-4 on this test)
-UR5_RATE = {"pd_feedforward": 10000.0, "hinf_block": 100.0, "hinf_continuous": 1000.0, "blf": 1000.0,
+UR5_RATE = {"pd_feedforward": 100000.0, "hinf_block": 100.0, "hinf_continuous": 1000.0, "blf": 1000.0,
             "pid": 1000.0}
 #: short windows (s): 100-300 loop samples, about a second of test time per family
-UR5_WINDOW = {"pd_feedforward": 0.01, "hinf_block": 0.5, "hinf_continuous": 0.1, "blf": 0.1, "pid": 0.1}
+UR5_WINDOW = {"pd_feedforward": 0.002, "hinf_block": 0.5, "hinf_continuous": 0.1, "blf": 0.1, "pid": 0.1}
 #: a loose tracking bound, rad (ours): PID and BLF have no gravity compensation; on this window their
 #: largest error is ~0.005 rad, the model-based laws' ~1e-3 or less
 UR5_ERROR_BOUND = 0.05
@@ -134,6 +135,13 @@ def test_make_refusals(arm3, arm3_setup):
         jt.make(arm3, law, design, reference=ref, duraton=1.0)
     with pytest.raises(OptionError, match="'substeps'"):
         jt.make(arm3, law, design, reference=ref, substeps=0)
+    # the limits are reported instead of gated only with a stated reason, and a reason only with "report"
+    with pytest.raises(OptionError, match="joint_range = 'report' needs joint_range_reason"):
+        jt.make(arm3, law, design, reference=ref, joint_range="report")
+    with pytest.raises(OptionError, match="joint_range_reason is given but joint_range = 'check'"):
+        jt.make(arm3, law, design, reference=ref, joint_range_reason="Fig. 8")
+    with pytest.raises(OptionError, match="'joint_range'"):
+        jt.make(arm3, law, design, reference=ref, joint_range="ignore")
     with pytest.raises(ValueError, match="is for fixed-base URDF robots"):
         jt.make(plants.load("cart_table", dt=0.01, zc=0.8), law, design, reference=ref)
     arm2_law = synth.family("hinf_continuous").law(synth.family("hinf_continuous").design(plants.load("arm2"),
@@ -164,9 +172,15 @@ def test_limit_and_error_checks_on_given_runs(arm3):
     checks = {c.name: c for c in jt.limit_checks({"numpy": inside, "generated_c": outside}, arm3)}
     assert checks["joint_range (numpy)"].passed and checks["velocity_limit (numpy)"].passed
     rng = checks["joint_range (generated_c)"]
-    assert not rng.passed and "joint 'elbow' position -3.4 at t = 0.07 s" in rng.figures
+    assert not rng.passed and "joint 'elbow' from t = 0.07 s, 1 samples, worst position -3.4 at t = 0.07 s" in rng.figures
     vel = checks["velocity_limit (generated_c)"]
-    assert not vel.passed and "joint 'yaw' velocity 9 at t = 0.1 s" in vel.figures
+    assert not vel.passed and "joint 'yaw' from t = 0.1 s, 1 samples, worst velocity 9 at t = 0.1 s" in vel.figures
+    assert checks["torque_limit (generated_c)"].passed
+    # the design file states the excursion as a paper's behaviour: reported, with the reason, not gated
+    rep = {c.name: c for c in jt.limit_checks({"generated_c": outside}, arm3, mode="report", reason="Fig. 8")}
+    assert rep["joint_range (generated_c)"].passed
+    assert rep["joint_range (generated_c)"].figures.startswith("reported, not gated (design file: joint_range = "
+                                                               "'report': Fig. 8)")
     m = jt.run_figures(outside, arm3, 0.0)
     assert m["range_violations"] == 1 and m["velocity_violations"] == 1
     # tracking error: |q_d - q| = 3.4 on the elbow at t = 0.07 s, after settle_time 0.05 s

@@ -7,8 +7,9 @@ The robot starts at rest at the circle's first point (our choice: the
 velocity error at t = 0 is the whole desired velocity, which exercises the
 transient the paper's stability bounds are about). Figures: the tool's
 Cartesian error on the path (Pinocchio forward kinematics); checks: the
-joint range and velocity limits of both runs
-(:func:`verify.scenarios.joint_tracking.limit_checks`).
+joint range, velocity and torque limits of both runs over the whole run
+(:func:`verify.scenarios.joint_tracking.limit_checks`), reported with the
+time and joint of every violation.
 """
 
 from __future__ import annotations
@@ -21,7 +22,8 @@ from synth.options import Option, Schema
 
 from ..plant_sim import RobotSimulator
 from .base import Scenario
-from .joint_tracking import check_robot_law, limit_checks
+from ..metrics import joint_limit_figures
+from .joint_tracking import LIMIT_OPTIONS, check_robot_law, limit_checks, limit_mode, limit_report_lines
 
 #: options of the ``[scenario]`` table
 OPTIONS = Schema(
@@ -30,6 +32,7 @@ OPTIONS = Schema(
            low=1, high=1000),
     Option("duration", None, "s", "simulated time (default: the reference's duration)", low=0.0, low_open=True),
     Option("tool_frame", "tool", "-", "URDF frame whose path is compared with the circle", kind="any"),
+    *LIMIT_OPTIONS,
 )
 
 
@@ -49,16 +52,59 @@ def cartesian_errors(run, dyn, n: int, tool_frame: str) -> dict:
             "cartesian_error_max_second_half_m": float(err[half:].max())}
 
 
-def circle_metrics(runs: dict, compared, dyn, n: int, tool_frame: str) -> dict:
-    """Cartesian figures of every run (and of the compared design's run), keyed ``<label>_<figure>``."""
+def circle_metrics(runs: dict, compared, dyn, plant, tool_frame: str) -> dict:
+    """Cartesian figures of every run (and of the compared design's run), keyed ``<label>_<figure>``, and the
+    joint-limit figures of each under ``joint_limits``."""
     labelled = dict(runs)
     if compared is not None:
         labelled[f"compared_{compared.design_name}"] = compared.trajectory
-    out = {}
+    out = {"joint_limits": {}}
     for label, run in labelled.items():
         key = label.replace(" ", "_")
-        out.update({f"{key}_{k}": v for k, v in cartesian_errors(run, dyn, n, tool_frame).items()})
+        out.update({f"{key}_{k}": v for k, v in cartesian_errors(run, dyn, plant.nq, tool_frame).items()})
+        out["joint_limits"][key] = joint_limit_figures(run, plant)
     return out
+
+
+def bounds_figures(design) -> dict:
+    """The Kelly constants of a pd_feedforward design, certified beside sampled, and its gains against both.
+
+    Empty for a design without model bounds. ``k_h = k_M a_sup + k_C2 v_sup^2 + k_g``
+    (the uniqueness bound of seed 002 Sec. III-A) is formed from either set.
+    """
+    b = getattr(design, "bounds", None)
+    if b is None or not getattr(b, "sampled", None):
+        return {}
+    names = ("k_M", "k_C1", "k_C2", "k_g", "m_min", "m_max")
+    cert = {k: float(getattr(b, k)) for k in names}
+    samp = {k: float(b.sampled[k]) for k in names}
+
+    def k_h(c):
+        return c["k_M"] * design.a_sup + c["k_C2"] * design.v_sup ** 2 + c["k_g"]
+
+    kp_min = float(np.linalg.eigvalsh(np.asarray(design.Kp, float)).min())
+    return {"certified": cert, "sampled": samp, "certified_over_sampled": {k: cert[k] / samp[k] for k in names},
+            "eig_certified": bool(b.eig_certified), "kp_min": kp_min, "k_h_certified": k_h(cert),
+            "k_h_sampled": k_h(samp), "kp_above_certified_k_h": bool(kp_min > k_h(cert))}
+
+
+def bounds_report(sm) -> list:
+    """Markdown: the certified and the sampled Kelly constants side by side, and the gains against them."""
+    f = sm.get("model_bounds") or {}
+    if not f:
+        return []
+    lines = ["### Kelly's constants (seed 002 Property 2): certified beside sampled", "",
+             "| constant | certified (interval branch and bound) | sampled maximum (grid + local ascent) | "
+             "certified / sampled |", "|---|---|---|---|"]
+    for k in ("k_M", "k_C1", "k_C2", "k_g", "m_min", "m_max"):
+        lines.append(f"| {k} | {f['certified'][k]:.10g} | {f['sampled'][k]:.10g} | "
+                     f"{f['certified_over_sampled'][k]:.10g} |")
+    lines += ["", f"The gains are checked against the certified constants: λmin(Kp) = {f['kp_min']:.6g} "
+              f"{'>' if f['kp_above_certified_k_h'] else '<='} k_h = {f['k_h_certified']:.6g} N m/rad "
+              f"(from the sampled constants k_h would be {f['k_h_sampled']:.6g}). m_min, m_max are "
+              + ("certified too." if f["eig_certified"] else "the sampled minimum and the interval maximum (the "
+                 "interval lower bound of eig(M) was not positive within the budget)."), ""]
+    return lines
 
 
 def plot_path(runs: dict, compared, reference, dyn, n: int, tool_frame: str, out_dir) -> list:
@@ -105,6 +151,7 @@ def make(plant, law, design, *, reference, **options) -> Scenario:
         robot-law convention, a duration past the reference's.
     """
     opt = OPTIONS.validate(options)
+    mode, reason = limit_mode(opt, "experiment 'circle'")
     check_robot_law(plant, law)
     if reference is None:
         raise ValueError("experiment 'circle' needs the design file's [reference] table (kind = \"circle\")")
@@ -125,10 +172,13 @@ def make(plant, law, design, *, reference, **options) -> Scenario:
         desired=lambda t: reference.sample(t)[0], output=lambda x: x[:n],
         reference_many=reference.r_many, desired_many=reference.q_many,
         output_names=tuple(f"{j} (rad)" for j in plant.joint_names),
-        extra_metrics=lambda runs, compared: circle_metrics(runs, compared, dyn, n, tool_frame),
+        extra_metrics=lambda runs, compared: {**circle_metrics(runs, compared, dyn, plant, tool_frame),
+                                              "model_bounds": bounds_figures(design)},
+        extra_report=lambda sm: bounds_report(sm) + limit_report_lines(sm.get("joint_limits", {}), mode=mode,
+                                                                      reason=reason),
         extra_plots=lambda runs, compared, out_dir: plot_path(runs, compared, reference, dyn, n, tool_frame,
                                                               out_dir),
-        checks=lambda runs, metrics: limit_checks(runs, plant),
+        checks=lambda runs, metrics: limit_checks(runs, plant, mode=mode, reason=reason),
         variant_metrics=lambda run: cartesian_errors(run, dyn, n, tool_frame),
         notes=reference.notes + (
             f"Plant: continuous-time model integrated by RK4 with {opt['substeps']} substeps per "
