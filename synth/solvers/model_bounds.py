@@ -580,8 +580,25 @@ def certified_eig_range(M: ca.SX, q: ca.SX, lo, hi, *, lower_min: float, upper_m
     return m_min, m_max, evaluated
 
 
+#: bounds already computed in this process, by a digest of what they depend on (the model's tree, gravity,
+#: joint box and the sampling options): the same robot is bounded once, however many designs use it
+_COMPUTED: dict = {}
+
+
+def _digest(plant, *args) -> str:
+    import hashlib
+    import pickle
+
+    data = (plant.tree, np.asarray(plant.gravity, float), np.asarray(plant.q_min, float),
+            np.asarray(plant.q_max, float), args)
+    return hashlib.sha256(pickle.dumps(data, protocol=4)).hexdigest()
+
+
 def model_bounds(plant, *, grid: int = 21, samples: int = 4000, seed: int = 0) -> ModelBounds:
     """Certified k_M, k_C1, k_C2, k_g and range of eig(M) over the joint box, with the sampled ones.
+
+    A pure function of the model, its joint box and the options; computed
+    once per process for each distinct input (see ``_COMPUTED``).
 
     Parameters
     ----------
@@ -603,6 +620,13 @@ def model_bounds(plant, *, grid: int = 21, samples: int = 4000, seed: int = 0) -
         M is not positive definite at a sampled point, or the model uses an
         operation the interval evaluator does not know.
     """
+    key = _digest(plant, grid, samples, seed)
+    if key not in _COMPUTED:
+        _COMPUTED[key] = _model_bounds(plant, grid=grid, samples=samples, seed=seed)
+    return _COMPUTED[key]
+
+
+def _model_bounds(plant, *, grid: int, samples: int, seed: int) -> ModelBounds:
     n = plant.nq
     rng = np.random.default_rng(seed)
     q = ca.SX.sym("q", n)
