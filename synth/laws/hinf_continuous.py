@@ -7,8 +7,10 @@ controller for robot manipulators", Math. Probl. Eng. 2015, 410873. Its
 equations are not in seed 000 and we could not find their text (only the
 abstract: a global nonlinear H-infinity *regulator* with gravity
 compensation, certified by a strict Lyapunov function satisfying the HJI
-inequality). So this module implements, as the brief allows, a standard
-continuous-time nonlinear H-infinity robot tracking law of that family:
+inequality). The regulator of that cited form is the family
+``hinf_pd_gravity`` (design ``arm3_hinf_pd_gravity``); this module is the
+second comparison beside it, a standard continuous-time nonlinear
+H-infinity robot tracking law (computed torque):
 the storage-function (passivity-based) design in the line of Chen, Lee &
 Feng (1994, Int. J. Control 59(2)) and Park & Chung (2000, IEEE T-RA
 16(6)). The law and its certificate are derived here, not copied:
@@ -49,7 +51,8 @@ from synth.law import Law, make_step, robot_signal_names
 from synth.options import RATE_HZ, Option, Schema
 
 SOURCE = ("continuous-time nonlinear H-infinity tracking law (storage V = s'Ms/2; family of Chen, Lee & Feng "
-          "1994 and Park & Chung 2000), standing in for Chavez-Guzman et al. 2015 of seed 000 Section 6")
+          "1994 and Park & Chung 2000); seed 000 Section 6's second comparison, beside the cited regulator form "
+          "(synth/laws/hinf_pd_gravity.py)")
 
 #: every default is OUR choice (seed 000 gives no gains for the comparison law)
 OPTIONS = Schema(
