@@ -637,6 +637,16 @@ class HostBoard:
         wrapper state, which starts with z."""
         return np.frombuffer(self._board.raw, dtype=np.float32, count=self.nz).astype(np.float64)
 
+    def c_entry(self) -> tuple[int, int, int]:
+        """Addresses of ``<p>_fw_step``, ``<p>_board_estimate`` and this board's state struct.
+
+        For a loop written in C that calls the board itself (``verify.compiled_loop``); the
+        state stays owned by this object.
+        """
+        addr = ctypes.c_void_p
+        return (ctypes.cast(self._fw_step, addr).value, ctypes.cast(self._estimate, addr).value,
+                ctypes.addressof(self._board))
+
     def estimate(self) -> np.ndarray:
         """The x = [q, v_hat] the law got at the latest step (``<p>_board_estimate``)."""
         x = np.zeros(self.nx, dtype=np.float32)

@@ -8,7 +8,7 @@ import pytest
 
 import codegen
 from codegen.host import HostController
-from verify import pipeline
+from verify import compiled_loop, pipeline
 from verify.closed_loop import NumpyController, simulate
 from verify.tolerances import COMPILED_LOOP_REL
 
@@ -43,7 +43,7 @@ def test_compiled_loop_gives_the_python_loop_run(built):
 
 def test_compiled_loop_refuses_a_python_controller(built):
     st, _ = built
-    with pytest.raises(ValueError, match="compiled loop runs a generated-C HostController"):
+    with pytest.raises(ValueError, match="compiled loop runs a generated-C HostController or a FirmwareController"):
         simulate(st.scenario, NumpyController(st.law), loop="compiled")
     with pytest.raises(ValueError, match="loop must be"):
         simulate(st.scenario, NumpyController(st.law), loop="fast")
@@ -68,3 +68,32 @@ def test_references_at_once_are_the_per_sample_ones(built):
     ts = np.arange(sc.n_steps()) * sc.simulator.period
     np.testing.assert_array_equal(sc.references(ts), np.array([sc.reference(t) for t in ts]))
     np.testing.assert_array_equal(sc.desireds(ts), np.array([sc.desired(t) for t in ts]))
+
+
+def test_the_measured_loop_in_c_is_the_python_one(built, tmp_path):
+    """FirmwareController (potentiometers, fw_step, PWM pins, driver, delay) compiled against its Python step."""
+    from codegen.board import HostBoard
+    from verify.closed_loop import FirmwareController
+
+    st, _ = built
+    spec, _ = pipeline.board_of(st)
+    law = st.law
+    art = codegen.emit(law, tmp_path, prefix=st.cfg["codegen"]["prefix"], target=False, board=spec)
+
+    def controller(**kw):
+        return FirmwareController(HostBoard(art.host_lib, art.prefix, spec, nx=law.nx, nr=law.nr, nz=law.nz), **kw)
+
+    py_ctl, c_ctl = controller(), controller()
+    py = simulate(st.scenario, py_ctl, loop="python")
+    c = simulate(st.scenario, c_ctl, loop="compiled")
+    for name in ("x", "u", "z", "r"):
+        np.testing.assert_allclose(getattr(c, name), getattr(py, name), rtol=COMPILED_LOOP_REL,
+                                   atol=COMPILED_LOOP_REL * max(1.0, np.abs(getattr(py, name)).max(initial=0)))
+    np.testing.assert_array_equal(c.status, py.status)
+    for key in ("counts", "status"):
+        np.testing.assert_array_equal(np.asarray(c_ctl.log[key]), np.asarray(py_ctl.log[key]))
+    np.testing.assert_allclose(np.asarray(c_ctl.log["tau_cmd"]), np.asarray(py_ctl.log["tau_cmd"]),
+                               rtol=COMPILED_LOOP_REL, atol=COMPILED_LOOP_REL)
+    # injected glitches stay in the Python loop, which models them
+    glitchy = controller(glitches={3: [0] * spec.nq})
+    assert not compiled_loop.applies(st.scenario, glitchy)

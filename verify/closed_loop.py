@@ -196,8 +196,9 @@ def simulate(scenario, controller, *, n_steps: int | None = None, loop: str = "a
     N = scenario.n_steps() if n_steps is None else int(n_steps)
     t = np.arange(N) * sim.period
     if loop == "compiled" and not compiled_loop.applies(scenario, controller):
-        raise ValueError(f"the compiled loop runs a generated-C HostController against a RobotSimulator, "
-                         f"not {type(controller).__name__} against {type(sim).__name__}")
+        raise ValueError(f"the compiled loop runs a generated-C HostController or a FirmwareController (no "
+                         f"glitches) against a RobotSimulator, not {type(controller).__name__} against "
+                         f"{type(sim).__name__}")
     if loop != "python" and compiled_loop.applies(scenario, controller):
         run = compiled_loop.run(scenario, controller, N)
     else:

@@ -14,8 +14,11 @@ give the same trajectory (``tests/test_compiled_loop.py`` holds them to
 :data:`verify.tolerances.COMPILED_LOOP_REL`).
 
 It applies to a :class:`codegen.host.HostController` against a
-``RobotSimulator`` (the controller sees the full state); every other pair
-runs in the Python loop.
+``RobotSimulator`` (the controller sees the full state), and to the measured
+loop's :class:`verify.closed_loop.FirmwareController` (the board's
+``<p>_fw_step`` with the potentiometer, PWM-pin and driver models written
+out in C, line for line the Python model's); every other pair runs in the
+Python loop.
 """
 
 from __future__ import annotations
@@ -77,12 +80,94 @@ done:
 }
 """
 
+#: the measured loop (:class:`verify.closed_loop.FirmwareController`) in C: the potentiometers
+#: (calibration inverted, rounded to the nearest code, clipped to 12 bits), ``<p>_fw_step`` of the host
+#: build, the duty the PWM pins carry (``BoardSpec.pin_duty``), the driver's torque, one sample of delay
+#: and the safe state, then the plant; each line is the Python model's operation, in its order
+_BOARD_DRIVER = r"""
+#include <math.h>
+#include <stdint.h>
+#include <stdlib.h>
+#include <string.h>
+
+typedef unsigned (*cl_fw_step_t)(void *board, const uint16_t *counts, float *duty, uint8_t *dir);
+typedef void (*cl_estimate_t)(const void *board, float *x);
+
+long cl_run_board(cl_fw_step_t fw_step, cl_estimate_t estimate, void *board, long n_steps, long nx, long nq,
+                  long nz, double period, const double *x0, const double *cmin, const double *qmin,
+                  const double *rpc, const double *kact, double load, double full_scale,
+                  unsigned drivers_off, double *X, double *U, unsigned *S, double *Z, uint16_t *C,
+                  double *XB, double *TAU)
+{
+    casadi_int sz_arg, sz_res, sz_iw, sz_w;
+    long k, i, rc = 0;
+    {fn}_work(&sz_arg, &sz_res, &sz_iw, &sz_w);
+    const casadi_real **arg = calloc((size_t)sz_arg + 3, sizeof *arg);
+    casadi_real **res = calloc((size_t)sz_res + 1, sizeof *res);
+    casadi_int *iw = calloc((size_t)sz_iw + 1, sizeof *iw);
+    casadi_real *w = calloc((size_t)sz_w + 1, sizeof *w);
+    float *duty = calloc((size_t)nq + 1, sizeof *duty), *xb = calloc((size_t)nx + 1, sizeof *xb);
+    uint8_t *dir = calloc((size_t)nq + 1, sizeof *dir);
+    double *pending = calloc((size_t)nq + 1, sizeof *pending), *applied = calloc((size_t)nq + 1, sizeof *applied);
+    double t;
+    if (!arg || !res || !iw || !w || !duty || !xb || !dir || !pending || !applied) { rc = -(n_steps + 1); goto done; }
+    memcpy(X, x0, (size_t)nx * sizeof *X);
+    for (i = 0; i < nz; ++i) Z[i] = (double)((const float *)board)[i];
+    for (k = 0; k < n_steps; ++k) {
+        const double *x = X + k * nx;
+        double *x_next = X + (k + 1) * nx;
+        uint16_t *counts = C + k * nq;
+        unsigned status;
+        for (i = 0; i < nq; ++i) {
+            double c = rint(cmin[i] + (x[i] - qmin[i]) / rpc[i]);
+            c = c < 0.0 ? 0.0 : (c > full_scale ? full_scale : c);
+            counts[i] = (uint16_t)c;
+        }
+        status = fw_step(board, counts, duty, dir);
+        S[k] = status;
+        estimate(board, xb);
+        for (i = 0; i < nx; ++i) XB[k * nx + i] = (double)xb[i];
+        for (i = 0; i < nq; ++i) {
+            float d = duty[i] > 1.0f ? 1.0f : duty[i];
+            double n = (double)floorf(d * (float)(load + 1.0) + 0.5f);
+            double pin = (d > 0.0f) ? (n < load ? n : load) / (load + 1.0) : 0.0;
+            double tau = (dir[i] != 0 ? -1.0 : 1.0) * kact[i] * pin;
+            TAU[k * nq + i] = tau;
+            applied[i] = (status & drivers_off) ? 0.0 : pending[i];
+            U[k * nq + i] = applied[i];
+            pending[i] = tau;
+        }
+        for (i = 0; i < nz; ++i) Z[(k + 1) * nz + i] = (double)((const float *)board)[i];
+        t = (double)k * period;
+        arg[0] = x; arg[1] = applied; arg[2] = &t; res[0] = x_next;
+        if ({fn}(arg, res, iw, w, 0)) { rc = -(k + 1); break; }
+        for (i = 0; i < nx; ++i)
+            if (!isfinite(x_next[i])) { rc = k + 1; break; }
+        if (rc) break;
+    }
+done:
+    free(arg); free(res); free(iw); free(w); free(duty); free(xb); free(dir); free(pending); free(applied);
+    return rc;
+}
+"""
+
 _D = ctypes.POINTER(ctypes.c_double)
 
 
 def applies(scenario, controller) -> bool:
-    """Whether this pair can run in the compiled loop."""
-    return isinstance(controller, HostController) and isinstance(scenario.simulator, RobotSimulator)
+    """Whether this pair can run in the compiled loop.
+
+    A generated-C :class:`codegen.host.HostController`, or the measured loop's
+    :class:`verify.closed_loop.FirmwareController` without injected glitches, against a
+    :class:`verify.plant_sim.RobotSimulator`.
+    """
+    from .closed_loop import FirmwareController
+
+    if not isinstance(scenario.simulator, RobotSimulator):
+        return False
+    if isinstance(controller, FirmwareController):
+        return not controller.glitches
+    return isinstance(controller, HostController)
 
 
 def _library(sim: RobotSimulator):
@@ -97,7 +182,58 @@ def _library(sim: RobotSimulator):
     return run
 
 
-def run(scenario, controller: HostController, n_steps: int) -> dict:
+def _board_library(sim: RobotSimulator):
+    fun = sim.period_function
+    driver = _BOARD_DRIVER.replace("{fn}", fun.name())
+    digest = hashlib.sha256(driver.encode()).hexdigest()[:8]
+    lib = ctypes.CDLL(str(compile_c(fun, sim.cache_dir, extra_source=driver, tag=f"board{digest}")))
+    run_board = lib.cl_run_board
+    run_board.restype = ctypes.c_long
+    L = ctypes.c_long
+    run_board.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, L, L, L, L, ctypes.c_double,
+                          _D, _D, _D, _D, _D, ctypes.c_double, ctypes.c_double, ctypes.c_uint,
+                          _D, _D, ctypes.POINTER(ctypes.c_uint), _D, ctypes.POINTER(ctypes.c_uint16), _D, _D]
+    return run_board
+
+
+def _run_board(scenario, controller, n: int) -> dict:
+    from codegen.board import ADC_FULL_SCALE
+
+    from .closed_loop import STATUS_DRIVERS_OFF
+
+    sim, spec, board = scenario.simulator, controller.spec, controller.board
+    t = np.arange(n) * sim.period
+    R = scenario.references(t)
+    x0 = np.ascontiguousarray(scenario.x0, dtype=float)
+    nx, nq, nz = x0.size, spec.nq, board.nz
+    X, U, S, Z = np.zeros((n + 1, nx)), np.zeros((n, nq)), np.zeros(n, dtype=np.uint32), np.zeros((n + 1, nz))
+    C, XB, TAU = np.zeros((n, nq), dtype=np.uint16), np.zeros((n, board.nx)), np.zeros((n, nq))
+    per_joint = [np.ascontiguousarray(v, dtype=float) for v in
+                 (spec.counts_at_min, spec.q_at_min, spec.rad_per_count, spec.actuator_constant)]
+    controller.reset()
+    fw_step, estimate, state = board.c_entry()
+    rc = _board_library(sim)(fw_step, estimate, state, n, nx, nq, nz, sim.period, x0.ctypes.data_as(_D),
+                             *(a.ctypes.data_as(_D) for a in per_joint), float(spec.pwm_load),
+                             float(ADC_FULL_SCALE), STATUS_DRIVERS_OFF, X.ctypes.data_as(_D), U.ctypes.data_as(_D),
+                             S.ctypes.data_as(ctypes.POINTER(ctypes.c_uint)), Z.ctypes.data_as(_D),
+                             C.ctypes.data_as(ctypes.POINTER(ctypes.c_uint16)), XB.ctypes.data_as(_D),
+                             TAU.ctypes.data_as(_D))
+    _raise_for(rc, sim.period)
+    # the controller's own record, as its Python step keeps it
+    controller.k = n
+    controller.log = {"counts": list(C), "x_board": list(XB), "tau_cmd": list(TAU), "status": [int(v) for v in S]}
+    return {"x": X, "y": X[:n].copy(), "r": R, "u": U, "status": S.astype(int), "z": Z}
+
+
+def _raise_for(rc: int, period: float) -> None:
+    if rc > 0:
+        raise FloatingPointError(f"plant state became non-finite at t = {(rc - 1) * period + period:.4f} s; "
+                                 "the closed loop is unstable or the integrator step too large")
+    if rc < 0:
+        raise RuntimeError(f"the compiled plant integrator failed at sample {-rc - 1}")
+
+
+def run(scenario, controller, n_steps: int) -> dict:
     """Run the closed loop in C; the arrays of a :class:`verify.closed_loop.Trajectory`'s run part.
 
     Returns
@@ -113,6 +249,8 @@ def run(scenario, controller: HostController, n_steps: int) -> dict:
     """
     sim = scenario.simulator
     n = int(n_steps)
+    if not isinstance(controller, HostController):
+        return _run_board(scenario, controller, n)
     t = np.arange(n) * sim.period
     R = scenario.references(t)
     if R.shape != (n, controller.nr):
@@ -131,9 +269,5 @@ def run(scenario, controller: HostController, n_steps: int) -> dict:
     rc = _library(sim)(step_fn, state, n, nx, nu, controller.nr, nz, sim.period,
                        x0.ctypes.data_as(_D), R.ctypes.data_as(_D), X.ctypes.data_as(_D), U.ctypes.data_as(_D),
                        S.ctypes.data_as(ctypes.POINTER(ctypes.c_uint)), Z.ctypes.data_as(_D))
-    if rc > 0:
-        raise FloatingPointError(f"plant state became non-finite at t = {(rc - 1) * sim.period + sim.period:.4f} s; "
-                                 "the closed loop is unstable or the integrator step too large")
-    if rc < 0:
-        raise RuntimeError(f"the compiled plant integrator failed at sample {-rc - 1}")
+    _raise_for(rc, sim.period)
     return {"x": X, "y": X[:n].copy(), "r": R, "u": U, "status": S.astype(int), "z": Z}
