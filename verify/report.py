@@ -11,6 +11,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+# a legend placed "best" tests every drawn point against every spot: seconds a figure on a 50 s run; the
+# reports' legends go top right (the scenarios' plots run in the same process, after this import)
+matplotlib.rcParams["legend.loc"] = "upper right"
+
 
 #: a figure 1000 pixels wide shows no more: longer series are drawn as their
 #: min/max envelope over this many buckets (every peak kept), which makes a

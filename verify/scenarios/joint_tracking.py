@@ -344,11 +344,11 @@ def plot_runs(runs: dict, compared, reference, plant, disturbance, out_dir) -> l
         for label, run in all_runs.items():
             ax.plot(run.t, run.x[:-1, j], lw=1, label=label)
         ax.set_ylabel(f"{plant.joint_names[j]}", fontsize=7)
-    axes[0, 0].legend(fontsize=6, loc="best")
+    axes[0, 0].legend(fontsize=6)
     D = np.array([disturbance(tt) for tt in t])
     for j in range(n):
         axes[n, 0].plot(t, D[:, j], lw=1, label=plant.joint_names[j])
-    axes[n, 0].legend(fontsize=6, loc="best", ncol=min(n, 3))
+    axes[n, 0].legend(fontsize=6, ncol=min(n, 3))
     axes[n, 0].set_ylabel("disturbance\n(N m or N)", fontsize=7)
     axes[n, 0].set_xlabel("t (s)")
     fig.suptitle(f"{plant.name}: joint positions vs reference", fontsize=9)
