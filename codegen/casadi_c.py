@@ -147,6 +147,32 @@ def law_function(spec):
                        ["x", "r", "z"], ["u", "z_next"])
 
 
+def certificate_function(spec):
+    """Return the law's certificate as a dense SX ``casadi.Function`` named ``<prefix>_cert``, or None.
+
+    Parameters
+    ----------
+    spec : codegen.spec.LawSpec
+
+    Returns
+    -------
+    casadi.Function or None
+        ``(x[nx], r[nr], z[nz]) -> margin[1]``, printed by :func:`generate`
+        like the step (fixed cost, no libm, no branch); None for a law
+        without a certificate.
+    """
+    f = spec.certificate
+    if f is None:
+        return None
+    if not f.is_a("SXFunction"):
+        f = f.expand()
+    x = ca.SX.sym("x", spec.nx, 1)
+    r = ca.SX.sym("r", spec.nr, 1)
+    z = ca.SX.sym("z", spec.nz, 1)
+    margin = ca.densify(ca.reshape(f(x, r, z), 1, 1))
+    return ca.Function(f"{spec.prefix}_cert", [x, r, z], [margin], ["x", "r", "z"], ["margin"])
+
+
 # ---------------------------------------------------------------------------
 # The expression graph: one node per distinct expression
 # ---------------------------------------------------------------------------
@@ -530,9 +556,9 @@ def sx_operation_counts(fn):
 # Printing
 # ---------------------------------------------------------------------------
 
-#: C names of the law function's argument and result arrays (x, r, z) -> (u, z_next)
+#: C names of the law function's argument arrays (x, r, z); the results are named by
+#: the function's outputs (u, z_next of the step; margin of the certificate)
 _ARGUMENTS = ("x", "r", "z")
-_RESULTS = ("u", "z_next")
 _BINARY_C = {"add": "+", "sub": "-", "mul": "*", "div": "/"}
 _COMPARE_C = {"lt": "<", "le": "<=", "eq": "==", "ne": "!="}
 
@@ -618,7 +644,7 @@ def _schedule(low):
     return order
 
 
-def _body(low, name, konst):
+def _body(low, name, konst, results):
     g = low.graph
     angles = set(low.angles)
     helpers = set()
@@ -681,14 +707,14 @@ def _body(low, name, konst):
             raise CodegenError(f"no C form for node {op!r}")
         lines.append(f"    const float v{i} = {expr};")
         for k, e in stores.pop(i, ()):      # an output is stored as soon as it is known:
-            lines.append(f"    {_RESULTS[k]}[{e}] = v{i};")   # it need not stay in a register
+            lines.append(f"    {results[k]}[{e}] = v{i};")   # it need not stay in a register
         if i in angles:
             helpers.add("sincos")
             lines.append(f"    float s{i}, c{i};")
             lines.append(f"    {name}_sincos(v{i}, &s{i}, &c{i});")
     for node, slots in sorted(stores.items()):   # outputs that are constants or a sin/cos
         for k, e in slots:
-            lines.append(f"    {_RESULTS[k]}[{e}] = {ref(node)};")
+            lines.append(f"    {results[k]}[{e}] = {ref(node)};")
     return lines, helpers
 
 
@@ -698,10 +724,10 @@ def _banner(fn, low):
     shown = ", ".join(f"{k} {v}" for k, v in counts.items())
     raw = ", ".join(f"{k} {v}" for k, v in sx.items())
     return [
-        f"/* {fn.name()}: the control law's step, float32 C.",
+        f"/* {fn.name()}: the control law's {'step' if fn.n_out() == 2 else 'certificate margin'}, float32 C.",
         " *",
         f" * Written by {GENERATOR} (the toolchain's printer of CasADi SX",
-        " * algorithms; see codegen/casadi_c.py) from the step's SX function.",
+        " * algorithms; see codegen/casadi_c.py) from its SX function.",
         f" * Operations here: {shown}.",
         f" * CasADi SX instructions: {raw}.",
         " *",
@@ -717,7 +743,8 @@ def _banner(fn, low):
 def _write_c(fn, path, low):
     name = fn.name()
     konst = _Constants(name)
-    body, helpers = _body(low, name, konst)
+    results = tuple(fn.name_out(i) for i in range(fn.n_out()))
+    body, helpers = _body(low, name, konst, results)
     helper_text = fastmath.c_helpers(name, helpers, konst).rstrip("\n").split("\n") if helpers else []
     out = _banner(fn, low) + ["", f'#include "{name}.h"', ""]
     out += ["#include <math.h>", "#include <stdint.h>", "#include <string.h>", ""] if helpers else \
@@ -733,7 +760,7 @@ def _write_c(fn, path, low):
     used = {i for i, _ in _inputs_used(low)}
     out += [f"    const float *restrict {_ARGUMENTS[i]} = arg[{i}];"
             for i in range(fn.n_in()) if nin[i] > 0 and i in used]
-    out += [f"    float *restrict {_RESULTS[i]} = res[{i}];" for i in range(fn.n_out()) if fn.nnz_out(i) > 0]
+    out += [f"    float *restrict {results[i]} = res[{i}];" for i in range(fn.n_out()) if fn.nnz_out(i) > 0]
     out += ["    (void)arg;", "    (void)res;", "    (void)iw;", "    (void)w;", "    (void)mem;"]
     out += body
     out += ["    return 0;", "}", "",

@@ -19,7 +19,8 @@ from .spec import FAULT_REINIT_STEPS, STATUS_FLAGS
 
 __all__ = ["HostController", "FAULT_REINIT_STEPS", "STATUS_OK", "STATUS_SATURATED",
            "STATUS_NONFINITE_INPUT", "STATUS_FAULT", "STATUS_Z_LIMITED", "STATUS_Z_INVALID",
-           "STATUS_Z_REINIT", "STATUS_NULL_ARG", "STATUS_Z_REJECTED"]
+           "STATUS_Z_REINIT", "STATUS_NULL_ARG", "STATUS_Z_REJECTED",
+           "STATUS_OUTSIDE_CERTIFICATE"]
 
 # The wrapper's status flags, from their one definition (codegen.spec.STATUS_FLAGS).
 _FLAGS = {name: value for name, value, _ in STATUS_FLAGS}
@@ -32,6 +33,7 @@ STATUS_Z_INVALID = _FLAGS["Z_INVALID"]
 STATUS_Z_REINIT = _FLAGS["Z_REINIT"]
 STATUS_NULL_ARG = _FLAGS["NULL_ARG"]
 STATUS_Z_REJECTED = _FLAGS["Z_REJECTED"]
+STATUS_OUTSIDE_CERTIFICATE = _FLAGS["OUTSIDE_CERTIFICATE"]
 
 _F32P = ctypes.POINTER(ctypes.c_float)
 
@@ -113,6 +115,12 @@ class HostController:
         self._fault_count.restype = ctypes.c_uint
         self._fault_count.argtypes = [ctypes.c_void_p]
         self._u = np.zeros(self.nu, dtype=np.float32)
+        #: True if the law carries a certificate (``<prefix>_certificate`` is exported)
+        self.has_certificate = man.get("certificate") is not None
+        if self.has_certificate:
+            self._certificate = lib[f"{p}_certificate"]
+            self._certificate.restype = ctypes.c_float
+            self._certificate.argtypes = [_F32P, _F32P, _F32P]
         self.reset()
 
     def reset(self):
@@ -159,6 +167,22 @@ class HostController:
                             r32.ctypes.data_as(_F32P) if self.nr else None,
                             self._u.ctypes.data_as(_F32P))
         return self._u.astype(np.float64), int(status)
+
+    def certificate(self, x, r, z):
+        """The C certificate margin ``<prefix>_certificate(x, r, z)`` (float32 inputs), as a float.
+
+        Raises
+        ------
+        AttributeError
+            The law has no certificate (no monitor was generated).
+        """
+        if not self.has_certificate:
+            raise AttributeError(f"{self.prefix}: the law has no certificate, no {self.prefix}_certificate")
+        x32 = self._vec(x, self.nx, "x")
+        r32 = self._vec(r, self.nr, "r")
+        z32 = self._vec(z, self.nz, "z")
+        ptr = [a.ctypes.data_as(_F32P) if a.size else None for a in (x32, r32, z32)]
+        return float(self._certificate(*ptr))
 
     def step_pointers(self, x, r, *, state=True, u=True):
         """One sample where any pointer may be NULL (for the wrapper's NULL paths).

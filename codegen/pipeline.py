@@ -62,10 +62,11 @@ class Artifacts:
     sizes: dict
 
 
-def _digest(spec, fn, board=None):
+def _digest(spec, fn, board=None, cert_fn=None):
     extra = [FORMAT.encode(), ca.__version__.encode(),
              json.dumps(casadi_c.CASADI_OPTIONS, sort_keys=True).encode(),
              fn.serialize().encode(),
+             (cert_fn.serialize() if cert_fn is not None else "no certificate").encode(),
              json.dumps(build.flag_sets(spec.prefix), sort_keys=True).encode()]
     extra += list(render.template_digest_parts())
     if board is not None:
@@ -73,18 +74,21 @@ def _digest(spec, fn, board=None):
     return spec_mod.digest(spec, extra)
 
 
-def _write_sources(root, spec, fn, digest, board=None):
+def _write_sources(root, spec, fn, digest, board=None, cert_fn=None):
     p = spec.prefix
     c_dir = os.path.join(root, "c")
     fw_dir = os.path.join(root, "firmware")
     os.makedirs(c_dir)
     os.makedirs(fw_dir)
     casadi_c.generate(fn, c_dir)
+    if cert_fn is not None:
+        casadi_c.generate(cert_fn, c_dir)      # <p>_cert.{c,h}: the certificate, same printer
     ctx, sched = render.context(spec, digest, board=board)
     render.render("f32.h.j2", ctx, os.path.join(c_dir, f"{p}_f32.h"))
     render.render("controller.h.j2", ctx, os.path.join(c_dir, f"{p}_controller.h"))
     render.render("controller.c.j2", ctx, os.path.join(c_dir, f"{p}_controller.c"))
-    controller = [(f"c/{p}_law.c", True), (f"c/{p}_controller.c", False)]
+    controller = [(f"c/{p}_law.c", True)] + ([(f"c/{p}_cert.c", True)] if cert_fn is not None else []) \
+        + [(f"c/{p}_controller.c", False)]
     if board is not None:
         # the board layer is portable C, built beside the controller for the host and the target
         board_mod.write_sources(board, spec, c_dir, digest)
@@ -159,11 +163,12 @@ def emit(law, out_dir, *, prefix, target=True, board=None):
     parent = os.path.dirname(out_dir)
     os.makedirs(parent, exist_ok=True)
     fn = casadi_c.law_function(spec)
-    digest = "sha256:" + _digest(spec, fn, board)
+    cert_fn = casadi_c.certificate_function(spec)
+    digest = "sha256:" + _digest(spec, fn, board, cert_fn)
     p = spec.prefix
     tmp = tempfile.mkdtemp(prefix=f".{os.path.basename(out_dir)}.tmp-", dir=parent)
     try:
-        controller, firmware, sched = _write_sources(tmp, spec, fn, digest, board)
+        controller, firmware, sched = _write_sources(tmp, spec, fn, digest, board, cert_fn)
         host_lib = build.build_host(tmp, p, controller)
         sizes, target_state, elf = {}, None, None
         if not target:
@@ -196,6 +201,7 @@ def emit(law, out_dir, *, prefix, target=True, board=None):
                            if target_state == "built" else None),
             target=target_state,
             wrapper=spec_mod.wrapper_manifest(spec),
+            certificate=spec_mod.certificate_manifest(spec),
             host_lib=host_lib, target_elf=elf, sizes=sizes,
             board=manifest.board_entry(board),
             notes=list(spec.notes))

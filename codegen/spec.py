@@ -20,7 +20,7 @@ import numpy as np
 from .cfloat import FLT_MAX, c_float
 
 __all__ = ["LawSpec", "check_prefix", "law_spec", "PREFIX_RULE", "STATUS_FLAGS",
-           "BOARD_STATUS_BITS", "FAULT_REINIT_STEPS", "Z_REJECT_WIDTHS", "z_reject_bounds",
+           "BOARD_STATUS_BITS", "FAULT_REINIT_STEPS", "certificate_manifest", "Z_REJECT_WIDTHS", "z_reject_bounds",
            "wrapper_context", "wrapper_manifest"]
 
 #: Status flags of ``<prefix>_step`` (bitwise OR): (name, value, meaning).
@@ -39,6 +39,9 @@ STATUS_FLAGS = (
     ("NULL_ARG", 256, "a NULL pointer: s or u (FAULT, nothing else touched) or x/r (NONFINITE_INPUT)"),
     ("Z_REJECTED", 512, "z_next was outside [z_min, z_max] by more than the range's width: "
                         "FAULT, z kept (a glitch in x or r)"),
+    ("OUTSIDE_CERTIFICATE", 1024, "the law's certificate margin at this step's (x, r, z) was negative or "
+                                  "not finite: outside the region its proof covers (information only: u "
+                                  "unchanged); never set for a law without a certificate"),
 )
 #: Bits the wrapper never sets: the board layer's (FIRMWARE.md,
 #: <P>_STATUS_SENSOR_FAULT = 8, <P>_STATUS_DRIVERS_OFF = 16 in <p>_board.h).
@@ -116,6 +119,10 @@ class LawSpec:
     x_names, r_names, z_names, u_names : tuple of str
     notes : tuple of str
         What validation changed (e.g. infinite limits), for the manifest.
+    certificate : casadi.Function or None
+        The law's certificate ``(x, r, z) -> margin``, unchanged (None: no
+        monitor, the OUTSIDE_CERTIFICATE bit is never set).
+    certificate_what : str
     """
 
     prefix: str
@@ -138,6 +145,8 @@ class LawSpec:
     z_names: tuple
     u_names: tuple
     notes: tuple
+    certificate: object = None
+    certificate_what: str = ""
 
     def digest_parts(self):
         """Yield ``bytes`` chunks that identify the law for the digest."""
@@ -145,6 +154,9 @@ class LawSpec:
         yield self.name.encode()
         yield self.source.encode()
         yield self.step.serialize().encode()
+        if self.certificate is not None:
+            yield self.certificate.serialize().encode()
+            yield self.certificate_what.encode()
         for a in (self.z0, self.u_min, self.u_max, self.u_safe, self.z_min, self.z_max):
             yield a.astype("<f4").tobytes()
         yield repr((STATUS_FLAGS, FAULT_REINIT_STEPS, Z_REJECT_WIDTHS)).encode()
@@ -260,13 +272,21 @@ def law_spec(law, prefix):
         a.setflags(write=False)
     names = {f: _names(law, f"{f}_names", n, notes)
              for f, n in (("x", nx), ("r", nr), ("z", nz), ("u", nu))}
+    cert = getattr(law, "certificate", None)
+    if cert is not None:
+        if cert.n_in() != 3 or cert.n_out() != 1 or cert.numel_out(0) != 1:
+            raise ValueError("law.certificate must be (x, r, z) -> scalar margin")
+        for i, n in enumerate((nx, nr, nz)):
+            if cert.numel_in(i) != n:
+                raise ValueError(f"law.certificate input {i} has {cert.numel_in(i)} entries, expected {n}")
     return LawSpec(
         prefix=prefix, name=str(law.name), source=str(law.source), step=step,
         nx=nx, nr=nr, nz=nz, nu=nu, z0=f32["z0"], u_min=f32["u_min"],
         u_max=f32["u_max"], u_safe=f32["u_safe"], z_min=f32["z_min"], z_max=f32["z_max"],
         period=period,
         x_names=names["x"], r_names=names["r"], z_names=names["z"], u_names=names["u"],
-        notes=tuple(notes))
+        notes=tuple(notes), certificate=cert,
+        certificate_what=str(getattr(law, "certificate_what", "") or ""))
 
 
 def z_reject_bounds(spec):
@@ -293,8 +313,9 @@ def wrapper_context(spec):
         ``z_min``, ``z_max``, ``z_reject_lo``, ``z_reject_hi`` (C float
         literals, one per z entry, or one unused 0 when nz = 0),
         ``z_reject_widths``, ``z_range_lines`` (header comment lines),
-        ``status_flags`` ((NAME, value, meaning) rows), ``board_status_bits``
-        and ``fault_reinit_steps``.
+        ``status_flags`` ((NAME, value, meaning) rows), ``board_status_bits``,
+        ``fault_reinit_steps``, ``has_certificate``, ``certificate_what`` and
+        ``arg_z`` (the certificate monitor's z parameter).
     """
     zero = [c_float(0.0)]
     rlo, rhi = z_reject_bounds(spec)
@@ -308,7 +329,22 @@ def wrapper_context(spec):
         z_reject_widths=f"{Z_REJECT_WIDTHS:g}",
         z_range_lines=[_comment_safe(line) for line in lines] or ["  (no internal state)"],
         status_flags=STATUS_FLAGS, board_status_bits=BOARD_STATUS_BITS,
-        fault_reinit_steps=FAULT_REINIT_STEPS)
+        fault_reinit_steps=FAULT_REINIT_STEPS,
+        has_certificate=spec.certificate is not None,
+        certificate_what=_comment_safe(spec.certificate_what),
+        arg_z=(f"const float z[{spec.prefix.upper()}_NZ]" if spec.nz > 0 else
+               f"const float *z /* {spec.prefix.upper()}_NZ == 0: not read, may be NULL */"))
+
+
+def certificate_manifest(spec):
+    """The certificate monitor as stated in ``manifest.json`` (key ``certificate``), or None."""
+    if spec.certificate is None:
+        return None
+    bit = dict((name, value) for name, value, _ in STATUS_FLAGS)["OUTSIDE_CERTIFICATE"]
+    return dict(function=f"{spec.prefix}_certificate", signature=f"float {spec.prefix}_certificate(x, r, z)",
+                what=spec.certificate_what, status_bit=bit,
+                rule="the step evaluates the margin at its own (x, r, z) after the input checks and sets "
+                     "OUTSIDE_CERTIFICATE when it is negative or not finite; u is not changed")
 
 
 def wrapper_manifest(spec):

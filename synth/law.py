@@ -58,6 +58,21 @@ class Law:
         Signal names, for reports and C comments.
     source : str
         Citation (seed file and equation numbers).
+    certificate : casadi.Function or None
+        The law's certificate as a per-sample margin: SX function with
+        inputs ``x, r, z`` (the step's) and one scalar output ``margin``,
+        ``>= 0`` inside the region the law's proof covers, negative outside.
+        Printed into the generated C as ``<prefix>_certificate`` (a
+        fixed-cost monitor); the step sets the OUTSIDE_CERTIFICATE status
+        bit when it is negative (or not finite), without changing u.
+        None: the family's proof gives no per-sample margin (its module
+        says why).
+    numpy_certificate : callable or None
+        The certificate's independent numpy twin ``(x, r, z) -> float``
+        (like ``numpy_step``: written from the design's matrices, never
+        calling ``certificate``); required with ``certificate``.
+    certificate_what : str
+        One line: what the margin is and what its proof covers.
     """
 
     name: str
@@ -76,8 +91,12 @@ class Law:
     u_names: tuple = ()
     source: str = ""
     extra: dict = field(default_factory=dict)
+    certificate: ca.Function | None = None
+    numpy_certificate: Callable | None = None
+    certificate_what: str = ""
 
     def __post_init__(self):
+        self._check_certificate()
         f = self.step
         if f.n_in() != 3 or f.n_out() != 2:
             raise ValueError(f"law {self.name!r}: step must map (x, r, z) -> (u, z_next), "
@@ -105,6 +124,31 @@ class Law:
                         ("z_min", z_min), ("z_max", z_max)):
             a.setflags(write=False)
             object.__setattr__(self, name, a)
+
+    def _check_certificate(self):
+        """Refuse a certificate without its numpy twin (or the reverse) and a wrong signature."""
+        c = self.certificate
+        if (c is None) != (self.numpy_certificate is None):
+            raise ValueError(f"law {self.name!r}: certificate and numpy_certificate go together "
+                             "(the C monitor is verified against its numpy twin)")
+        if c is None:
+            return
+        if not isinstance(c, ca.Function) or c.n_in() != 3 or c.n_out() != 1:
+            raise ValueError(f"law {self.name!r}: certificate must be a casadi.Function (x, r, z) -> margin")
+        for i in range(3):
+            if c.size1_in(i) != self.step.size1_in(i) or c.size2_in(i) not in (0, 1):
+                raise ValueError(f"law {self.name!r}: certificate input {i} must be the step's "
+                                 f"({self.step.size1_in(i)} x 1), got {c.size1_in(i)} x {c.size2_in(i)}")
+        if c.numel_out(0) != 1:
+            raise ValueError(f"law {self.name!r}: certificate margin must be a scalar, got {c.size_out(0)}")
+        if not self.certificate_what:
+            raise ValueError(f"law {self.name!r}: certificate_what must say what the margin is")
+
+    def margin(self, x, r, z) -> float:
+        """Evaluate the CasADi certificate in double precision (None without a certificate)."""
+        if self.certificate is None:
+            return None
+        return float(self.certificate(np.asarray(x, float), np.asarray(r, float), np.asarray(z, float)))
 
     def _z_range(self, z0, nz):
         """The validated (z_min, z_max) as float arrays of shape (nz,)."""
@@ -176,6 +220,11 @@ class Law:
 def make_step(name: str, x, r, z, u, z_next) -> ca.Function:
     """Build the step function with the standard input/output names."""
     return ca.Function(name, [x, r, z], [u, z_next], ["x", "r", "z"], ["u", "z_next"])
+
+
+def make_certificate(name: str, x, r, z, margin) -> ca.Function:
+    """Build the certificate function ``(x, r, z) -> margin`` with the standard names."""
+    return ca.Function(f"{name}_certificate", [x, r, z], [margin], ["x", "r", "z"], ["margin"])
 
 
 def robot_signal_names(joint_names) -> dict:

@@ -28,7 +28,8 @@ from . import progress
 PROGRESS_EVERY = 1000
 
 # the wrapper's status flags, one definition (the generated C's)
-from codegen.host import STATUS_FAULT, STATUS_NONFINITE_INPUT, STATUS_OK, STATUS_SATURATED  # noqa: F401
+from codegen.host import (STATUS_FAULT, STATUS_NONFINITE_INPUT, STATUS_NULL_ARG, STATUS_OK,  # noqa: F401
+                          STATUS_OUTSIDE_CERTIFICATE, STATUS_SATURATED, STATUS_Z_INVALID)
 from codegen.board import STATUS_DRIVERS_OFF, STATUS_SENSOR_FAULT  # noqa: F401
 
 
@@ -283,6 +284,85 @@ def per_step_comparison(law, traj: Trajectory, law_step_c, *, max_samples: int |
     shown.close()
     return {"max_abs_u": float(u_err.max(initial=0.0)), "max_rel_u": float(u_err.max(initial=0.0) / scale),
             "max_abs_z": float(z_err.max(initial=0.0)), "u_scale": scale, "samples": n, "u_err": u_err}
+
+
+#: generated float32 certificate margin vs its double numpy twin, per sample, as a
+#: fraction of (1 + |margin|) (margins are dimensionless, 1 or O(1) at the
+#: centre of the certified region, 0 on its boundary). A margin is a quadratic
+#: form or a few of them (O(n^2) float32 products and sums, n <= 24 here) on
+#: O(1) normalised terms: ~1e-6 measured; 1e-4 leaves a factor ~100 and still
+#: flags a wrong matrix, sign or level (> 1e-2). Ours.
+CERTIFICATE_REL_F32 = 1e-4
+
+
+def certificate_comparison(law, traj: Trajectory, certificate_c, *, status=True) -> dict:
+    """The C certificate margin vs its numpy twin at every sample of a generated-C run.
+
+    Both are evaluated at the (x, r, z) the C step saw (``traj.y``, ``traj.r``
+    and ``traj.z[k]``, the state before sample k), so the OUTSIDE_CERTIFICATE
+    bits of ``traj.status`` can be counted against the numpy margin's sign.
+
+    Parameters
+    ----------
+    law : synth.law.Law
+        With ``certificate`` and ``numpy_certificate``.
+    traj : Trajectory
+        The generated-C run.
+    certificate_c : callable
+        ``(x, r, z) -> margin`` of the implementation under test
+        (``HostController.certificate``).
+    status : bool
+        Count the status bits (False for a run of another controller).
+
+    Returns
+    -------
+    dict
+        ``max_abs_diff``, ``max_rel_diff`` (of 1 + |margin|), ``tolerance``
+        (:data:`CERTIFICATE_REL_F32`), ``samples``, ``negative_samples`` (numpy
+        margin < 0), ``min_margin`` and ``min_margin_t`` (s), ``status_bit_count``,
+        ``within_tolerance_of_zero`` (samples whose sign is not decided at the
+        tolerance: not counted either way), ``bit_mismatches`` (samples where
+        the bit disagrees with a decided sign), ``checked_samples`` (samples
+        where the step reached the monitor: inputs finite, z valid) and ``pass``.
+    """
+    n = len(traj.t)
+    nz = law.nz
+    m_np, m_c = np.zeros(n), np.zeros(n)
+    for k in range(n):
+        x, r = traj.y[k], traj.r[k]
+        z = traj.z[k] if (nz and traj.z is not None) else np.zeros(nz)
+        m_np[k] = float(law.numpy_certificate(x, r, z))
+        m_c[k] = float(certificate_c(x, r, z))
+    with np.errstate(invalid="ignore", over="ignore"):
+        diff = np.abs(m_c - m_np)
+        rel = diff / (1.0 + np.abs(m_np))
+    rel = np.where(np.isfinite(rel), rel, np.inf)
+    band = CERTIFICATE_REL_F32 * (1.0 + np.abs(m_np))
+    decided_out = m_np < -band
+    decided_in = m_np > band
+    reached = np.ones(n, bool)
+    bits = np.zeros(n, bool)
+    if status:
+        st = np.asarray(traj.status, dtype=int)[:n]
+        reached = (st & (STATUS_NONFINITE_INPUT | STATUS_Z_INVALID | STATUS_NULL_ARG)) == 0
+        bits = (st & STATUS_OUTSIDE_CERTIFICATE) != 0
+    mismatch = reached & ((decided_out & ~bits) | (decided_in & bits)) if status else np.zeros(n, bool)
+    k_min = int(np.argmin(m_np)) if n else 0
+    max_rel = float(rel.max(initial=0.0))
+    out = {
+        "what": law.certificate_what,
+        "samples": n, "checked_samples": int(reached.sum()),
+        "max_abs_diff": float(diff.max(initial=0.0)) if np.all(np.isfinite(diff)) else float("inf"),
+        "max_rel_diff": max_rel, "tolerance": CERTIFICATE_REL_F32,
+        "negative_samples": int(np.sum(m_np < 0.0)),
+        "min_margin": float(m_np[k_min]) if n else None,
+        "min_margin_t": float(traj.t[k_min]) if n else None,
+        "status_bit_count": int(bits.sum()),
+        "within_tolerance_of_zero": int(np.sum(~decided_out & ~decided_in)),
+        "bit_mismatches": int(mismatch.sum()),
+    }
+    out["pass"] = bool(max_rel <= CERTIFICATE_REL_F32 and out["bit_mismatches"] == 0)
+    return out
 
 
 def host_step_from_state(controller):

@@ -42,8 +42,8 @@ from synth import references
 from synth.options import OptionError
 
 from . import board as board_mod, design_file, firmware_loop, golden, progress, tolerances
-from .closed_loop import (FirmwareController, NumpyController, host_step_from_state, per_step_comparison,
-                          processor_in_the_loop, simulate)
+from .closed_loop import (STATUS_OUTSIDE_CERTIFICATE, FirmwareController, NumpyController, certificate_comparison,
+                          host_step_from_state, per_step_comparison, processor_in_the_loop, simulate)
 from .metrics import trajectory_agreement, tracking_metrics
 from .report import plot_firmware_loop, plot_measured_loop, plot_tracking, write_report
 from .scenarios import Check, Compared, scenario_module
@@ -293,6 +293,29 @@ def _codegen_checks(per_step: dict, pil) -> list:
     return checks
 
 
+def certificate_gate(law, controller, traj_c) -> tuple[dict, list]:
+    """Metrics ``certificate`` and the gated Check "certificate" of a generated-C run (issue 13 item 3).
+
+    With a certificate: the C monitor vs its numpy twin at every sample and the
+    OUTSIDE_CERTIFICATE bits vs the numpy margin's sign
+    (:func:`verify.closed_loop.certificate_comparison`). Without: the bit is
+    never set in the run.
+    """
+    if law.certificate is None:
+        bits = int(np.sum((np.asarray(traj_c.status, dtype=int) & STATUS_OUTSIDE_CERTIFICATE) != 0))
+        m = {"applies": False, "reason": "the law has no certificate", "status_bit_count": bits}
+        return m, [Check("certificate", bits == 0, f"no certificate: OUTSIDE_CERTIFICATE set in {bits} samples "
+                                                   "(must be 0)")]
+    m = certificate_comparison(law, traj_c, controller.certificate)
+    return m, [Check("certificate", m["pass"],
+                     f"C monitor vs numpy certificate over {m['samples']} samples: max |dm| / (1 + |m|) = "
+                     f"{m['max_rel_diff']:.3g} (tolerance {m['tolerance']:g}); min margin {m['min_margin']:.4g} "
+                     f"at t = {m['min_margin_t']:.4g} s; negative in {m['negative_samples']} samples, "
+                     f"OUTSIDE_CERTIFICATE set in {m['status_bit_count']} "
+                     f"({m['within_tolerance_of_zero']} within the tolerance of 0, "
+                     f"{m['bit_mismatches']} mismatches)")]
+
+
 def _alive(pid: int) -> bool:
     try:
         os.kill(pid, 0)
@@ -519,6 +542,8 @@ def build(design_path, out_root="build", *, duration: float | None = None, updat
         compared = compared_run(st, duration=duration)
         scen_metrics = scenario.extra_metrics(runs, compared) if scenario.extra_metrics else {}
         checks = _codegen_checks(per_step, pil)
+        certificate, cert_checks = certificate_gate(law, HostController(art), traj_c)
+        checks += cert_checks
         if scenario.checks:
             checks += list(scenario.checks(runs, scen_metrics))
         if spec is not None:
@@ -548,6 +573,7 @@ def build(design_path, out_root="build", *, duration: float | None = None, updat
             "design_summary": design.summary(),
             "tracking": tracking,
             "per_step": per_step,
+            "certificate": certificate,
             "agreement": trajectory_agreement(traj_np, traj_c),
             "pil": pil if pil is not None else "skipped: no target build",
             "compared_with": compared.design_name if compared is not None else None,

@@ -616,7 +616,7 @@ def law(design: BLFDesign):
     Layout: ``x = [q, v]``, ``r = [q_d, v_d, a_d]`` (a_d unused: the law
     has no feedforward), ``z = [k_q (n), k_v (n)]`` the diagonals of K(t).
     """
-    from synth.law import Law, make_step, robot_signal_names
+    from synth.law import Law, make_certificate, make_step, robot_signal_names
 
     d = design
     n = d.n
@@ -651,6 +651,11 @@ def law(design: BLFDesign):
     kv_dot = -(d.c1 * s_lo * av + d.c2 * s_hi * av + drive * y * delta[n:]) / (2.0 * d.lam)
     z_next = z + T * ca.vertcat(kq_dot, kv_dot)
     step = make_step("blf", x, r, z, u, z_next)
+    # certificate: the barrier margin 1 - ||Delta||_P^2 / (2 x+) (barrier_margin), the same
+    # quadratic form as the adaptation's; >= 0 exactly where tan's argument z(Delta) of (12)
+    # is below pi/2, the region the barrier Lyapunov function (and so the proof) covers
+    margin = 1.0 - ca.dot(delta, Pd) / (2.0 * d.x_plus)
+    certificate = make_certificate("blf", x, r, z, margin)
 
     ref = _numpy_step(d)
     names = d.plant.joint_names
@@ -660,7 +665,20 @@ def law(design: BLFDesign):
         z_min=kstar - rho, z_max=kstar + rho,
         **robot_signal_names(names),
         z_names=tuple(f"kq_{j}" for j in names) + tuple(f"kv_{j}" for j in names),
-        source=SOURCE)
+        source=SOURCE, certificate=certificate, numpy_certificate=_numpy_certificate(d),
+        certificate_what="barrier margin 1 - ||q - q_d, v - v_d||_P^2 / (2 x+): >= 0 inside the barrier "
+                         "(tan's argument of (12) below pi/2), where the BLF proof holds")
+
+
+def _numpy_certificate(d: BLFDesign):
+    """The barrier margin in numpy (:func:`barrier_margin` of Delta = x - r[:2n])."""
+    n = d.n
+
+    def margin(x, r, z):
+        delta = np.asarray(x, float) - np.asarray(r, float)[:2 * n]
+        return float(barrier_margin(d, delta)[0])
+
+    return margin
 
 
 def _numpy_step(d: BLFDesign):
