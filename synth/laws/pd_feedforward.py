@@ -83,7 +83,7 @@ import numpy as np
 from plants.reference import PinocchioDynamics
 
 from synth.errors import DesignError
-from synth.law import Law, make_step, robot_signal_names
+from synth.law import Law, make_certificate, make_step, robot_signal_names
 from synth.options import RATE_HZ, REQUIRED, Option, Schema
 from synth.solvers.model_bounds import ModelBounds, model_bounds
 
@@ -339,4 +339,62 @@ def law(design: PDFeedforwardDesign) -> Law:
         name="pd_feedforward", step=step, numpy_step=numpy_step, z0=np.zeros(0),
         u_min=-plant.tau_max, u_max=plant.tau_max, period=1.0 / design.rate_hz,
         **robot_signal_names(names),
-        source=SOURCE)
+        source=SOURCE, certificate=make_certificate("pd_feedforward", x, r, z, _bounds_margin(design, q, qd, vd, ad, ca)),
+        numpy_certificate=_numpy_certificate(design),
+        certificate_what="Kelly's bounds region: min of the normalised slacks of q and q_d in the joint box, "
+                         "||v_d|| <= sup ||v_d||, ||a_d|| <= sup ||a_d|| of the design (k_h holds there)")
+
+
+def _bounds_margin(design: PDFeedforwardDesign, q, qd, vd, ad, m):
+    """Margin of the region where the design's constants hold, in the array module ``m`` (casadi or numpy).
+
+    Kelly's certificate (module docstring, 1.-2.) is stated with k_M, k_C1,
+    k_C2, k_g certified over the joint box (``synth.solvers.model_bounds``)
+    and k_h built from the sup norms of v_d and a_d over the reference: the
+    proof covers a sample only while q and q_d are in the box and
+    ||v_d||, ||a_d|| within those sup norms. The margin is the smallest of
+    the normalised slacks ``1 - |2 q_i - (lo_i + hi_i)| / (hi_i - lo_i)``
+    (q and q_d, joints with a finite range), ``1 - ||v_d|| / sup||v_d||``
+    and ``1 - ||a_d|| / sup||a_d||``: 1 at the centre, 0 on the boundary.
+    A zero sup norm (a constant reference) gives ``-||v_d||`` (inside only
+    at 0). It does not cover the local part of the proof (the cubic term of
+    dV/dt is dominated only near e = de = 0, with no computable radius):
+    inside this margin the constants hold, which is what the gains were
+    checked against, not that (e, de) is in the basin.
+    """
+    plant = design.plant
+    lo, hi = np.asarray(plant.q_min, float), np.asarray(plant.q_max, float)
+    slacks = []
+    for i in range(plant.nq):
+        if not (np.isfinite(lo[i]) and np.isfinite(hi[i])):
+            continue  # an unbounded joint: the constants are certified over one turn of a periodic model
+        c, w = lo[i] + hi[i], hi[i] - lo[i]
+        slacks += [1.0 - m.fabs(2.0 * q[i] - c) / w, 1.0 - m.fabs(2.0 * qd[i] - c) / w]
+    for vec, sup in ((vd, design.v_sup), (ad, design.a_sup)):
+        norm = m.sqrt(m.dot(vec, vec))
+        slacks.append(1.0 - norm / sup if sup > 0.0 else -norm)
+    out = slacks[0]
+    for s in slacks[1:]:
+        out = m.fmin(out, s)
+    return out
+
+
+def _numpy_certificate(design: PDFeedforwardDesign):
+    """The region margin of :func:`_bounds_margin`, written apart in numpy (box distances, norms)."""
+    plant = design.plant
+    n = plant.nq
+    lo, hi = np.asarray(plant.q_min, float), np.asarray(plant.q_max, float)
+    bounded = np.isfinite(lo) & np.isfinite(hi)
+    half = (hi - lo)[bounded] / 2.0
+
+    def norm_slack(vec, sup):
+        norm = float(np.linalg.norm(vec))
+        return 1.0 - norm / sup if sup > 0.0 else -norm
+
+    def margin(x, r, z):
+        x, r = np.asarray(x, float), np.asarray(r, float)
+        box = [np.minimum(p[bounded] - lo[bounded], hi[bounded] - p[bounded]) / half for p in (x[:n], r[:n])]
+        return float(min(np.min(np.concatenate(box), initial=np.inf),
+                         norm_slack(r[n:2 * n], design.v_sup), norm_slack(r[2 * n:], design.a_sup)))
+
+    return margin
