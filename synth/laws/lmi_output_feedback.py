@@ -568,6 +568,30 @@ def z_bound(des: LmiOutputFeedbackDesign) -> np.ndarray:
     return np.sqrt(level * np.clip(np.diag(xhat), 0.0, None)) + des.step * np.abs(xc_unit)
 
 
+def _visible_ellipsoid(des: LmiOutputFeedbackDesign):
+    """The invariant ellipsoid projected on what the controller sees, [p; x_c]: (G, eq_unit, level).
+
+    The certificate's region is ``{x_e' W x_e <= level}`` in the closed-loop
+    deviation ``x_e = [x - x_eq; x_c - x_c,eq]`` (module docstring), with
+    ``level = max(1, x0_level)`` as for the range of z. The plant state x is
+    not measured (only p = C x), so the per-sample margin uses the
+    ellipsoid's projection on ``[p; x_c]``: ``{d' G^-1 d <= level}`` with
+    ``G = T W^-1 T'``, ``T = [[C, 0], [0, I]]``, the smallest set that contains
+    every ``T x_e`` of the ellipsoid. ``d = [p; x_c] - eq_unit p_ref`` is the
+    deviation from the equilibrium for a constant reference, ``eq_unit = T (I -
+    A_cl)^-1 B_ref``. A negative margin proves x_e left the ellipsoid; a
+    non-negative one is necessary, not sufficient (the unmeasured part of x).
+    """
+    n = des.A.shape[0]
+    Acl, Bref, Cp, _ = des.closed_loop()
+    Winv = np.block([[des.X, np.eye(n)], [np.eye(n), _xhat(des.X, des.Y, np.eye(n) - des.Y @ des.X)]])
+    T = np.vstack([Cp, np.hstack([np.zeros((n, n)), np.eye(n)])])
+    G = T @ Winv @ T.T
+    G = 0.5 * (G + G.T)
+    eq_unit = (T @ np.linalg.solve(np.eye(2 * n) - Acl, Bref))[:, 0]
+    return G, eq_unit, max(1.0, des.certificate["x0_level"])
+
+
 def law(des: LmiOutputFeedbackDesign):
     """Controller (10) as a :class:`synth.law.Law`.
 
@@ -579,7 +603,7 @@ def law(des: LmiOutputFeedbackDesign):
     """
     import casadi as ca
 
-    from synth.law import Law, make_step
+    from synth.law import Law, make_certificate, make_step
 
     n = des.A.shape[0]
     x = ca.SX.sym("x", 1)
@@ -597,7 +621,19 @@ def law(des: LmiOutputFeedbackDesign):
         xc = np.asarray(zv, float).reshape(n)
         return np.array([Cc @ xc]), Ac @ xc + Bc * (N * pr - p)
 
+    G, eq_unit, level = _visible_ellipsoid(des)
+    d = ca.vertcat(x, z) - ca.DM(eq_unit) * r
+    margin = 1.0 - ca.dot(d, ca.mtimes(ca.DM(np.linalg.inv(G)), d)) / level
+
+    def numpy_certificate(xv, rv, zv):
+        dv = np.concatenate([np.asarray(xv, float).reshape(1), np.asarray(zv, float).reshape(n)]) \
+            - eq_unit * float(np.asarray(rv, float).reshape(1)[0])
+        return float(1.0 - dv @ np.linalg.solve(G, dv) / level)
+
     return Law(
+        certificate=make_certificate("lmi_of", x, r, z, margin), numpy_certificate=numpy_certificate,
+        certificate_what="invariant ellipsoid seen by the controller: 1 - d' (T W^-1 T')^-1 d / level, "
+                         "d = [p; x_c] - their equilibrium for p_ref; < 0 only outside {x_e' W x_e <= level}",
         name="lmi_output_feedback", step=step, numpy_step=numpy_step, z0=des.xc0.copy(),
         z_min=-z_bound(des), z_max=z_bound(des),
         u_min=np.array([-des.u_max]), u_max=np.array([des.u_max]), period=des.dt,
