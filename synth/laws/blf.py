@@ -615,6 +615,13 @@ def law(design: BLFDesign):
 
     Layout: ``x = [q, v]``, ``r = [q_d, v_d, a_d]`` (a_d unused: the law
     has no feedforward), ``z = [k_q (n), k_v (n)]`` the diagonals of K(t).
+
+    Certificate (``Law.certificate``): the barrier margin
+    ``1 - ||Delta||_P^2 / (2 x+)`` (:func:`barrier_margin`), a level of the
+    barrier Lyapunov function: it is >= 0 exactly while tan's argument
+    ``z(Delta)`` of (12) is below pi/2, the set the BLF proof keeps Delta in
+    (the proof holds inside it and says nothing outside, where tan has its
+    pole and the law runs on the clipped ``z_clip``).
     """
     from synth.law import Law, make_certificate, make_step, robot_signal_names
 

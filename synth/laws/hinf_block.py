@@ -431,7 +431,20 @@ def design(plant, *, rate_hz: float, **options) -> HinfBlockDesign:
 
 
 def law(design: HinfBlockDesign) -> Law:
-    """The Block Control law as a fixed-rate step; z = [e01, e02]."""
+    """The Block Control law as a fixed-rate step; z = [e01, e02].
+
+    No certificate (``Law.certificate`` is None): the game Riccati solutions
+    (4) certify an l2 gain of the linear error system of the Euler model (5)
+    from the reference increment to the penalised output, for every state
+    (no region: the system is linear and the certificate global). A level of
+    the Riccati function is not invariant under an unknown increment, and
+    its decrease over one sample depends on that increment (q_d(k+1), not in
+    r), so (x, r, z) gives no per-sample margin; the nominal decrease with a
+    zero increment holds at every state by the Riccati equation itself (a
+    margin that cannot go negative would be invented). What the proof
+    assumes and a sample can break: the computed torque applied unclipped
+    (SATURATED) and z in its l1 range (Z_LIMITED / Z_REJECTED).
+    """
     plant = design.plant
     n, d = plant.nq, design.delta
     L0, L1, L2, L3 = (np.array(Li) for Li in design.L)

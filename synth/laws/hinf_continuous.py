@@ -135,7 +135,16 @@ def design(plant, *, rate_hz: float, **options) -> HinfContinuousDesign:
 
 
 def law(design: HinfContinuousDesign) -> Law:
-    """The law as a fixed-rate step; x = [q, v], r = [q_d, v_d, a_d], no internal state."""
+    """The law as a fixed-rate step; x = [q, v], r = [q_d, v_d, a_d], no internal state.
+
+    No certificate (``Law.certificate`` is None): the HJI inequality of the
+    storage ``V = s'Ms/2`` holds globally (skew-symmetry only, no model
+    bound, no state region), so there is no region to leave; and V's
+    decrease over one sample depends on the disturbance w of that sample,
+    which (x, r, z) does not contain. The proof's one assumption that a
+    sample can break, the computed torque applied unclipped, is the
+    wrapper's SATURATED bit already.
+    """
     plant = design.plant
     n = plant.nq
     lam, ks, kappa = design.lam, design.k_s, design.kappa

@@ -98,7 +98,7 @@ import numpy as np
 from plants.reference import PinocchioDynamics
 
 from synth.errors import DesignError
-from synth.law import Law, make_step, robot_signal_names
+from synth.law import Law, make_certificate, make_step, robot_signal_names
 from synth.options import RATE_HZ, Option, Schema
 from synth.solvers.model_bounds import model_bounds
 
@@ -344,7 +344,17 @@ def design(plant, *, rate_hz: float, **options) -> HinfPdGravityDesign:
 
 
 def law(design: HinfPdGravityDesign) -> Law:
-    """The regulator as a fixed-rate step; x = [q, v], r = [q_d, v_d, a_d] (q_d used), no internal state."""
+    """The regulator as a fixed-rate step; x = [q, v], r = [q_d, v_d, a_d] (q_d used), no internal state.
+
+    Certificate (``Law.certificate``): the region where the strict Lyapunov
+    function's decrease is proved, i.e. q inside the joint box over which
+    m_min, m_max and k_C1 are certified (module docstring); inside it the HJI
+    inequality holds for every v and w, so the box is the whole region (a
+    level of V is not needed). The margin is the smallest normalised slack
+    ``1 - |2 q_i - (q_min,i + q_max,i)| / (q_max,i - q_min,i)`` (joints with a
+    finite range; none: no certificate). It does not cover the proof's other
+    assumption, a constant q_d (a regulator), which no sample of r can show.
+    """
     plant = design.plant
     n = plant.nq
     kp, kv = np.array(design.kp), np.array(design.kv)
@@ -363,6 +373,27 @@ def law(design: HinfPdGravityDesign) -> Law:
         q, v = x[:n], x[n:]
         return dyn.g(q) - kp * (q - r[:n]) - kv * v, np.zeros(0)
 
+    lo, hi = np.asarray(plant.q_min, float), np.asarray(plant.q_max, float)
+    bounded = np.flatnonzero(np.isfinite(lo) & np.isfinite(hi))
+    cert = {}
+    if bounded.size:
+        # the certificate's region (module docstring, last paragraph): q in the joint box over which m_min,
+        # m_max and k_C1 are certified; V's decrease holds for every v and w there (global in v: |phi| < 1)
+        slacks = [1.0 - ca.fabs(2.0 * q[i] - (lo[i] + hi[i])) / (hi[i] - lo[i]) for i in bounded]
+        margin = slacks[0]
+        for s_i in slacks[1:]:
+            margin = ca.fmin(margin, s_i)
+        half, centre = (hi - lo)[bounded] / 2.0, (hi + lo)[bounded] / 2.0
+
+        def numpy_certificate(x, r, z):
+            qv = np.asarray(x, float)[bounded]
+            return float(np.min((half - np.abs(qv - centre)) / half))
+
+        cert = dict(certificate=make_certificate("hinf_pd_gravity", x, r, z, margin),
+                    numpy_certificate=numpy_certificate,
+                    certificate_what="joint box of the certified constants m_min, m_max, k_C1: min over joints of "
+                                     "1 - |2 q - (q_min + q_max)| / (q_max - q_min); the strict Lyapunov "
+                                     "decrease (HJI) holds for every v, w while it is >= 0")
     return Law(name="hinf_pd_gravity", step=step, numpy_step=numpy_step, z0=np.zeros(0),
                u_min=-plant.tau_max, u_max=plant.tau_max, period=1.0 / design.rate_hz,
-               **robot_signal_names(plant.joint_names), source=SOURCE)
+               **robot_signal_names(plant.joint_names), source=SOURCE, **cert)

@@ -311,7 +311,12 @@ def design(plant, *, rate_hz: float, **options) -> PDFeedforwardDesign:
 
 
 def law(design: PDFeedforwardDesign) -> Law:
-    """The seed-002 law as a fixed-rate step; x = [q, v], r = [q_d, v_d, a_d], no internal state."""
+    """The seed-002 law as a fixed-rate step; x = [q, v], r = [q_d, v_d, a_d], no internal state.
+
+    Certificate (``Law.certificate``): the region where Kelly's bounds hold
+    (q and q_d in the joint box, ||v_d|| and ||a_d|| within the design's sup
+    norms), as the smallest normalised slack (:func:`_bounds_margin`).
+    """
     plant = design.plant
     n = plant.nq
     x = ca.SX.sym("x", 2 * n)

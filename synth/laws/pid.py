@@ -168,7 +168,11 @@ def _z_range(d: PIDDesign):
 
 
 def law(design: PIDDesign):
-    """The PID as a :class:`synth.law.Law`: x = [q, v], r = [q_d, v_d, a_d], z = integral of e."""
+    """The PID as a :class:`synth.law.Law`: x = [q, v], r = [q_d, v_d, a_d], z = integral of e.
+
+    No certificate (``Law.certificate`` is None): the baseline is tuned, not
+    proved (module docstring), so there is no region and no margin.
+    """
     from synth.law import Law, make_step, robot_signal_names
 
     d = design

@@ -155,6 +155,15 @@ def law(des: PreviewDesign):
     ``x = X``, ``r = [p_ref(k), ..., p_ref(k+NL)]`` (NL + 1),
     ``z = [sum_{i<k} e(i)]``; ``u = -G_I (z + e(k)) - G_X X - sum_j G_d(j)
     r[j]`` and ``z_next = z + e(k)``, ``e(k) = C X(k) - p_ref(k)``.
+
+    No certificate (``Law.certificate`` is None): the DARE (9) makes the
+    preview law the minimiser of the unconstrained quadratic cost (7) for
+    every state (linear plant, no constraint in the design: u_max is a
+    guard), so its value function certifies closed-loop stability globally,
+    with no region to leave; its decrease over one sample depends on the
+    reference beyond the preview window, not in (x, r, z), and the nominal
+    decrease holds at every state by the DARE itself. Leaving the linear
+    regime is the SATURATED bit.
     """
     import casadi as ca
 
