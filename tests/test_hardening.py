@@ -45,7 +45,7 @@ import synth
 from codegen import spec
 from codegen.host import (FAULT_REINIT_STEPS, STATUS_FAULT, STATUS_NONFINITE_INPUT, STATUS_NULL_ARG,
                           STATUS_OK, STATUS_Z_INVALID, STATUS_Z_LIMITED, STATUS_Z_REINIT,
-                          STATUS_Z_REJECTED, HostController)
+                          STATUS_OUTSIDE_CERTIFICATE, STATUS_Z_REJECTED, HostController)
 from plants.reference import PinocchioDynamics
 from synth.law import Law
 
@@ -233,6 +233,9 @@ def test_glitch_is_refused_not_stored(built):
     u, s = ctl.step(np.full(2 * n, 1e10), r)
     # refused either as a z_next far outside its range (Z_REJECTED) or, where the law's own sincos of an
     # angle of 1e10 rad (a sensor fault, far past codegen.fastmath's domain) gives a non-finite u, as a FAULT
+    # x = 1e10 is far outside the BLF barrier: the certificate bit (information, tests/test_certificate.py) is set too
+    assert s == s | STATUS_OUTSIDE_CERTIFICATE
+    s &= ~STATUS_OUTSIDE_CERTIFICATE
     assert s in (STATUS_FAULT | STATUS_Z_REJECTED, STATUS_FAULT) and ctl.fault_count == 1
     np.testing.assert_array_equal(u, b.u_safe)
     np.testing.assert_array_equal(ctl.z, z)
