@@ -62,7 +62,8 @@ def build(out_dir, *, cc: str = "gcc", libfuzzer: bool = False, dest=None) -> Pa
                f"-DATK_NZ={nz}", f"-DATK_Z_MIN={_floats(z_min)}", f"-DATK_Z_MAX={_floats(z_max)}",
                f"-DATK_STATUS_MASK={mask}u", f"-DATK_NONFINITE={nonfinite}u"]
     flags = man["flags"]
-    gen = [str(out_dir / "c" / f) for f in (f"{p}_controller.c", f"{p}_law.c")]
+    gen = [str(out_dir / "c" / f) for f in (f"{p}_controller.c", f"{p}_law.c", f"{p}_cert.c")
+           if f != f"{p}_cert.c" or (out_dir / "c" / f).exists()]   # the certificate monitor, when the law has one
     exe = Path(dest) if dest else out_dir / ("attack_fuzz" if libfuzzer else "attack")
     san = ["-fsanitize=fuzzer,address,undefined", "-DATK_LIBFUZZER"] if libfuzzer else list(SANITIZE)
     include = [f if not f.startswith("c/") else str(out_dir / f) for f in flags["include"]]
