@@ -20,8 +20,10 @@ replayed through the target build):
 - host figures: wall time of each design's preparation (plant, r(t),
   design, law, scenario) and of its C generation + host and target build;
   the closed loop's wall time per sample (plant integration included) with
-  the law's numpy step (Pinocchio) and with the generated C (ctypes), and
-  their ratio, measured in the same run.
+  the law's numpy step (Pinocchio) and with the generated C (the compiled
+  loop, ``verify.compiled_loop``), and against the plain Python loop a user
+  would write first (RK4 over Pinocchio's ABA, the numpy step), as ratios
+  measured in the same run.
 
 Cost model (estimates: no open emulator of the M4 is cycle-accurate)
 --------------------------------------------------------------------
@@ -439,6 +441,42 @@ def _gap(r, ops, sincos):
             "other": r["law_cycles"] - r["floor_cycles"] - data - trig}
 
 
+def plain_pinocchio_loop_s(st, n: int) -> float | None:
+    """Wall time per sample of the loop a user would write first: numpy step + RK4 over Pinocchio's ABA in Python.
+
+    Same law (its numpy step), same plant, same RK4 substeps and r(t) as the
+    scenario; the disturbance held over each period (sampled once per
+    period). None for plants that are not rigid bodies.
+    """
+    from plants.reference import PinocchioDynamics
+
+    from .plant_sim import RobotSimulator
+
+    sc = st.scenario
+    sim = sc.simulator
+    if not isinstance(sim, RobotSimulator):
+        return None
+    dyn, law, nq, h = PinocchioDynamics(sim.plant), st.law, sim.plant.nq, sim.dt
+    ts = np.arange(n) * sim.period
+    R, D = sc.references(ts), sim.disturbance_samples(ts)
+
+    def f(x, tau):
+        return np.concatenate([x[nq:], dyn.aba(x[:nq], x[nq:], tau)])
+
+    t0 = time.perf_counter()
+    x, z = np.array(sc.x0, float), np.array(law.z0, float)
+    for k in range(n):
+        u, z = law.numpy_step(x, R[k], z)
+        tau = np.clip(u, law.u_min, law.u_max) + D[k]
+        for _ in range(sim.substeps):
+            k1 = f(x, tau)
+            k2 = f(x + 0.5 * h * k1, tau)
+            k3 = f(x + 0.5 * h * k2, tau)
+            k4 = f(x + h * k3, tau)
+            x = x + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
+    return (time.perf_counter() - t0) / n
+
+
 def bench_design(path: Path, *, samples: int = 200, sincos: int | None = None) -> dict:
     """Figures of one design file (see the module docstring); ``samples`` steps of the loop."""
     t0 = time.perf_counter()
@@ -460,11 +498,16 @@ def bench_design(path: Path, *, samples: int = 200, sincos: int | None = None) -
         t_emit = time.perf_counter() - t1
         from codegen.host import HostController
 
+        host = HostController(art)
+        simulate(st.scenario, host, n_steps=1)  # compiles (or loads) the loop library: not timed
         t3 = time.perf_counter()
-        simulate(st.scenario, HostController(art), n_steps=n)
+        simulate(st.scenario, host, n_steps=n)
         t_c = (time.perf_counter() - t3) / n
         host_loop = {"numpy_step_s": float(f"{t_numpy:.3g}"), "generated_c_step_s": float(f"{t_c:.3g}"),
                      "speedup": round(t_numpy / t_c, 2)}
+        t_pin = plain_pinocchio_loop_s(st, n)
+        if t_pin is not None:
+            host_loop.update(plain_pinocchio_loop_s=float(f"{t_pin:.3g}"), speedup_over_plain=round(t_pin / t_c, 1))
         result = {"design": st.name, "prefix": prefix, "prepare_s": round(t_design, 3), "host_loop": host_loop,
                   "emit_and_build_s": round(t_emit, 3), "period_us": law.period * 1e6,
                   "sizes": art.sizes, "sx_operations": casadi_c.sx_operation_counts(fn),
@@ -568,6 +611,10 @@ def _markdown(results, sincos=None):
                   f"| host closed loop, s per sample: numpy step / generated C (ratio) | "
                   f"{r['host_loop']['numpy_step_s']:.3g} / {r['host_loop']['generated_c_step_s']:.3g} "
                   f"({r['host_loop']['speedup']:g}) |"]
+        if "plain_pinocchio_loop_s" in r["host_loop"]:
+            lines += [f"| host closed loop, s per sample: plain Python RK4 over Pinocchio's ABA with the numpy step / "
+                      f"generated C loop (ratio) | {r['host_loop']['plain_pinocchio_loop_s']:.3g} / "
+                      f"{r['host_loop']['generated_c_step_s']:.3g} ({r['host_loop']['speedup_over_plain']:g}) |"]
     return "\n".join(lines) + "\n"
 
 
