@@ -123,6 +123,19 @@ class RigidBodyPlant:
                            ["q", "v", "tau"], ["a"])
 
     @cached_property
+    def forward_dynamics_scaled(self) -> ca.Function:
+        """:attr:`forward_dynamics` with each link's mass, centre of mass and inertia scaled.
+
+        ``aba_scaled(q, v, tau, f) -> a`` with ``f`` = (3 nq,) ``[f_mass, f_com,
+        f_inertia]`` per link (1 = nominal): the plant of a robustness
+        campaign, one compiled function for every drawn plant.
+        """
+        q, v, _, tau = self._sym
+        f = ca.SX.sym("f", 3 * self.nq)
+        return ca.Function("aba_scaled", [q, v, tau, f], [rbd.aba(self.tree, self.gravity, q, v, tau, factors=f)],
+                           ["q", "v", "tau", "f"], ["a"])
+
+    @cached_property
     def energy(self) -> ca.Function:
         """Total mechanical energy ``0.5 v' M v + U(q)`` (J)."""
         q, v = self._sym[:2]

@@ -157,6 +157,22 @@ def _spatial_inertia(joint: TreeJoint) -> ca.DM:
     return ca.DM(np.vstack([top, bottom]))
 
 
+def _spatial_inertia_scaled(joint: TreeJoint, f_mass, f_com, f_inertia) -> ca.SX:
+    """The spatial inertia of the link with its mass, centre of mass and rotational inertia scaled.
+
+    ``m f_mass``, ``c f_com`` and ``I_c f_inertia`` (symbolic factors, 1 =
+    nominal): a link off by a factor in each, as a robustness campaign
+    draws it. A positive scale of I_c keeps it physical (the triangle
+    inequality is homogeneous).
+    """
+    m = joint.mass * f_mass
+    c = ca.DM(joint.com) * f_com
+    C = _skew(c)
+    top = ca.horzcat(m * ca.DM.eye(3), -m * C)
+    bottom = ca.horzcat(m * C, ca.DM(joint.inertia) * f_inertia - m * ca.mtimes(C, C))
+    return ca.vertcat(top, bottom)
+
+
 def _motion_transform_matrix(R, p):
     """6x6 X (parent -> child) for transforming articulated inertias."""
     RT = R.T
@@ -234,8 +250,12 @@ def crba(tree, q):
     return M
 
 
-def aba(tree, gravity, q, v, tau):
-    """Forward dynamics a = M(q)^-1 (tau - h(q, v)) (articulated-body algorithm)."""
+def aba(tree, gravity, q, v, tau, factors=None):
+    """Forward dynamics a = M(q)^-1 (tau - h(q, v)) (articulated-body algorithm).
+
+    ``factors``: optional (3 n,) symbolic ``[f_mass, f_com, f_inertia]`` per
+    link (:func:`_spatial_inertia_scaled`); None is the nominal model.
+    """
     n = len(tree)
     X, vel, cbias, IA, pA = [], [], [], [], []
     for i, joint in enumerate(tree):
@@ -243,7 +263,8 @@ def aba(tree, gravity, q, v, tau):
         S = ca.DM(joint.S)
         vp = ca.SX.zeros(6) if joint.parent < 0 else vel[joint.parent]
         vi = _motion_to_child(R, p, vp) + S * v[i]
-        I = ca.SX(_spatial_inertia(joint))
+        I = (ca.SX(_spatial_inertia(joint)) if factors is None else
+             _spatial_inertia_scaled(joint, factors[3 * i], factors[3 * i + 1], factors[3 * i + 2]))
         X.append((R, p))
         vel.append(vi)
         cbias.append(_motion_cross(vi, S * v[i]))

@@ -164,3 +164,31 @@ def test_foreign_urdf_without_limits_is_a_clear_error():
     """example-robot-data's double pendulum has no position limits."""
     with pytest.raises(ValueError, match="needs finite position limits"):
         plants.load_urdf(erd_urdf("double_pendulum_description/urdf/double_pendulum.urdf"))
+
+
+@pytest.mark.parametrize("name", [*plants.ROBOTS, "ur5"])
+def test_scaled_links_match_pinocchio_with_the_scaled_model(name):
+    """forward_dynamics_scaled against Pinocchio's ABA on a copy of the model with each link's mass, COM and
+    inertia scaled by the same factors (drawn in [0.8, 1.2], seeded); factors of 1 give the nominal ABA."""
+    import pinocchio as pin
+
+    plant = _load(name)
+    rng = np.random.default_rng(21)
+    n = plant.nq
+    ones = np.ones(3 * n)
+    worst = 0.0
+    for _ in range(20):
+        f = rng.uniform(0.8, 1.2, 3 * n)
+        model = plant.pin_model.copy()
+        for i in range(n):
+            nominal = model.inertias[i + 1]
+            model.inertias[i + 1] = pin.Inertia(nominal.mass * f[3 * i], nominal.lever * f[3 * i + 1],
+                                                nominal.inertia * f[3 * i + 2])
+        data = model.createData()
+        q, v = plant.random_state(rng)
+        tau = rng.normal(size=n) * 0.5 * plant.tau_max
+        theirs = pin.aba(model, data, q, v, tau)
+        worst = max(worst, _rel(plant.forward_dynamics_scaled(q, v, tau, f), theirs))
+        nominal_a = np.asarray(plant.forward_dynamics(q, v, tau), float).reshape(-1)
+        assert _rel(plant.forward_dynamics_scaled(q, v, tau, ones), nominal_a) < tolerances.MODEL_REL_F64
+    assert worst < tolerances.MODEL_REL_F64, worst
