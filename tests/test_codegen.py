@@ -507,6 +507,12 @@ def test_pil_matches_host_float32(builds, key):
 HAVE_QEMU = shutil.which("qemu-system-arm") is not None
 
 
+#: the image without the FPU enable "hangs" when it is still running after this many times the
+#: good image's whole QEMU run (boot, 20 steps, exit; build included), and at least HANG_MIN_S
+HANG_FACTOR = 4.0
+HANG_MIN_S = 1.0
+
+
 @NEED_ARM
 @pytest.mark.skipif(not HAVE_QEMU, reason="qemu-system-arm not found: apt-get install "
                     "qemu-system-arm")
@@ -517,8 +523,12 @@ def test_firmware_boots_in_qemu_and_needs_the_fpu_enable(builds, tmp_path):
     import dataclasses
 
     from codegen import qemu
+    import time
+
     _, art = builds["wide1"]
+    t0 = time.perf_counter()
     res = qemu.smoke(art, steps=20, timeout=60)
+    booted_s = time.perf_counter() - t0
     assert res["returncode"] == 0, res
     broken = tmp_path / "nofpu"
     shutil.copytree(art.out_dir, broken)
@@ -526,7 +536,9 @@ def test_firmware_boots_in_qemu_and_needs_the_fpu_enable(builds, tmp_path):
     text = path.read_text()
     assert "ARM2CT_SCB_CPACR |= 0xFu << 20;" in text
     path.write_text(text.replace("ARM2CT_SCB_CPACR |= 0xFu << 20;", ""))
-    res = qemu.smoke(dataclasses.replace(art, out_dir=str(broken)), steps=20, timeout=5)
+    # still running at several times the good image's whole run: it hangs (HANG_FACTOR)
+    res = qemu.smoke(dataclasses.replace(art, out_dir=str(broken)), steps=20,
+                     timeout=max(HANG_MIN_S, HANG_FACTOR * booted_s))
     assert res["returncode"] is None, res
 
 
