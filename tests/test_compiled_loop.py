@@ -97,3 +97,57 @@ def test_the_measured_loop_in_c_is_the_python_one(built, tmp_path):
     # injected glitches stay in the Python loop, which models them
     glitchy = controller(glitches={3: [0] * spec.nq})
     assert not compiled_loop.applies(st.scenario, glitchy)
+
+
+#: one RK4 period of the CasADi integrator vs the same RK4 written over Pinocchio's ABA: the same
+#: arithmetic in a different order (ABA recursions), ~1e-14 relative per evaluation over 10 substeps
+SCALED_PERIOD_REL = 1e-10
+
+
+def test_a_scaled_plant_is_one_compiled_integrator_for_every_draw(tmp_path):
+    """RobotSimulator(scaled_links=True): the link factors are an input; the period matches RK4 over
+    Pinocchio's ABA on a scaled copy of the model, compiled and CasADi steps agree, and the compiled
+    loop gives the Python loop's run on the drawn plant."""
+    import pinocchio as pin
+
+    from verify.plant_sim import RobotSimulator
+
+    st = pipeline.prepare(DESIGNS_DIR / "arm2_pdff.toml", duration=0.2)
+    plant, sc = st.plant, st.scenario
+    n = plant.nq
+    f = np.random.default_rng(3).uniform(0.8, 1.2, 3 * n)
+    vm = RobotSimulator(plant, period=sc.simulator.period, substeps=sc.simulator.substeps, scaled_links=True)
+    cc = RobotSimulator(plant, period=sc.simulator.period, substeps=sc.simulator.substeps, scaled_links=True,
+                        compiled=True, cache_dir=tmp_path)
+    vm.link_factors = cc.link_factors = f
+    # the independent path: a scaled copy of the Pinocchio model, RK4 in numpy
+    model = plant.pin_model.copy()
+    for i in range(n):
+        nom = model.inertias[i + 1]
+        model.inertias[i + 1] = pin.Inertia(nom.mass * f[3 * i], nom.lever * f[3 * i + 1], nom.inertia * f[3 * i + 2])
+    data = model.createData()
+
+    def rhs(x, tau):
+        return np.concatenate([x[n:], pin.aba(model, data, x[:n], x[n:], tau)])
+
+    x0, u, h = np.array([0.3, -0.5, 0.4, 1.0]), np.array([2.0, -1.0]), vm.dt
+    x = x0.copy()
+    for _ in range(vm.substeps):
+        k1 = rhs(x, u)
+        k2 = rhs(x + 0.5 * h * k1, u)
+        k3 = rhs(x + 0.5 * h * k2, u)
+        k4 = rhs(x + h * k3, u)
+        x = x + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
+    np.testing.assert_allclose(vm.step(x0, u, 0.0), x, rtol=SCALED_PERIOD_REL, atol=SCALED_PERIOD_REL)
+    np.testing.assert_allclose(cc.step(x0, u, 0.0), vm.step(x0, u, 0.0), rtol=COMPILED_LOOP_REL, atol=0)
+    assert not np.allclose(vm.step(x0, u, 0.0), RobotSimulator(plant, period=vm.period,
+                                                               substeps=vm.substeps).step(x0, u, 0.0))
+    # the whole loop on the drawn plant, C and Python
+    drawn = dataclasses.replace(sc, simulator=cc)
+    ctl = HostController(codegen.emit(st.law, tmp_path / "c", prefix="arm2pd", target=False))
+    a, b = simulate(drawn, ctl, loop="python"), simulate(drawn, ctl, loop="compiled")
+    np.testing.assert_allclose(b.x, a.x, rtol=COMPILED_LOOP_REL, atol=COMPILED_LOOP_REL)
+    with pytest.raises(ValueError, match="positive finite"):
+        cc.link_factors = -f
+    with pytest.raises(ValueError, match="scaled_links=True"):
+        sc.simulator.link_factors = f

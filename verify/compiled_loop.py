@@ -42,13 +42,13 @@ _DRIVER = r"""
 typedef unsigned (*cl_step_t)(void *state, const float *x, const float *r, float *u);
 
 long cl_run(cl_step_t step, void *state, long n_steps, long nx, long nu, long nr, long nz,
-            double period, const double *x0, const double *R, double *X, double *U,
+            double period, const double *x0, const double *F, const double *R, double *X, double *U,
             unsigned *S, double *Z)
 {
     casadi_int sz_arg, sz_res, sz_iw, sz_w;
     long k, i, rc = 0;
     {fn}_work(&sz_arg, &sz_res, &sz_iw, &sz_w);
-    const casadi_real **arg = calloc((size_t)sz_arg + 3, sizeof *arg);
+    const casadi_real **arg = calloc((size_t)sz_arg + 4, sizeof *arg);
     casadi_real **res = calloc((size_t)sz_res + 1, sizeof *res);
     casadi_int *iw = calloc((size_t)sz_iw + 1, sizeof *iw);
     casadi_real *w = calloc((size_t)sz_w + 1, sizeof *w);
@@ -68,7 +68,7 @@ long cl_run(cl_step_t step, void *state, long n_steps, long nx, long nu, long nr
         for (i = 0; i < nu; ++i) U[k * nu + i] = ud[i] = (double)uf[i];
         for (i = 0; i < nz; ++i) Z[(k + 1) * nz + i] = (double)((const float *)state)[i];
         t = (double)k * period;
-        arg[0] = x; arg[1] = ud; arg[2] = &t; res[0] = x_next;
+        arg[0] = x; arg[1] = ud; arg[2] = &t; arg[3] = F; res[0] = x_next;  /* F: link factors or NULL */
         if ({fn}(arg, res, iw, w, 0)) { rc = -(k + 1); break; }
         for (i = 0; i < nx; ++i)
             if (!isfinite(x_next[i])) { rc = k + 1; break; }
@@ -94,7 +94,7 @@ typedef unsigned (*cl_fw_step_t)(void *board, const uint16_t *counts, float *dut
 typedef void (*cl_estimate_t)(const void *board, float *x);
 
 long cl_run_board(cl_fw_step_t fw_step, cl_estimate_t estimate, void *board, long n_steps, long nx, long nq,
-                  long nz, double period, const double *x0, const double *cmin, const double *qmin,
+                  long nz, double period, const double *x0, const double *F, const double *cmin, const double *qmin,
                   const double *rpc, const double *kact, double load, double full_scale,
                   unsigned drivers_off, double *X, double *U, unsigned *S, double *Z, uint16_t *C,
                   double *XB, double *TAU)
@@ -102,7 +102,7 @@ long cl_run_board(cl_fw_step_t fw_step, cl_estimate_t estimate, void *board, lon
     casadi_int sz_arg, sz_res, sz_iw, sz_w;
     long k, i, rc = 0;
     {fn}_work(&sz_arg, &sz_res, &sz_iw, &sz_w);
-    const casadi_real **arg = calloc((size_t)sz_arg + 3, sizeof *arg);
+    const casadi_real **arg = calloc((size_t)sz_arg + 4, sizeof *arg);
     casadi_real **res = calloc((size_t)sz_res + 1, sizeof *res);
     casadi_int *iw = calloc((size_t)sz_iw + 1, sizeof *iw);
     casadi_real *w = calloc((size_t)sz_w + 1, sizeof *w);
@@ -139,7 +139,7 @@ long cl_run_board(cl_fw_step_t fw_step, cl_estimate_t estimate, void *board, lon
         }
         for (i = 0; i < nz; ++i) Z[(k + 1) * nz + i] = (double)((const float *)board)[i];
         t = (double)k * period;
-        arg[0] = x; arg[1] = applied; arg[2] = &t; res[0] = x_next;
+        arg[0] = x; arg[1] = applied; arg[2] = &t; arg[3] = F; res[0] = x_next;  /* F: link factors or NULL */
         if ({fn}(arg, res, iw, w, 0)) { rc = -(k + 1); break; }
         for (i = 0; i < nx; ++i)
             if (!isfinite(x_next[i])) { rc = k + 1; break; }
@@ -178,7 +178,7 @@ def _library(sim: RobotSimulator):
     run = lib.cl_run
     run.restype = ctypes.c_long
     run.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_long, ctypes.c_long, ctypes.c_long, ctypes.c_long,
-                    ctypes.c_long, ctypes.c_double, _D, _D, _D, _D, ctypes.POINTER(ctypes.c_uint), _D]
+                    ctypes.c_long, ctypes.c_double, _D, _D, _D, _D, _D, ctypes.POINTER(ctypes.c_uint), _D]
     return run
 
 
@@ -191,7 +191,7 @@ def _board_library(sim: RobotSimulator):
     run_board.restype = ctypes.c_long
     L = ctypes.c_long
     run_board.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, L, L, L, L, ctypes.c_double,
-                          _D, _D, _D, _D, _D, ctypes.c_double, ctypes.c_double, ctypes.c_uint,
+                          _D, _D, _D, _D, _D, _D, ctypes.c_double, ctypes.c_double, ctypes.c_uint,
                           _D, _D, ctypes.POINTER(ctypes.c_uint), _D, ctypes.POINTER(ctypes.c_uint16), _D, _D]
     return run_board
 
@@ -212,8 +212,9 @@ def _run_board(scenario, controller, n: int) -> dict:
                  (spec.counts_at_min, spec.q_at_min, spec.rad_per_count, spec.actuator_constant)]
     controller.reset()
     fw_step, estimate, state = board.c_entry()
+    F = _factors(sim)
     rc = _board_library(sim)(fw_step, estimate, state, n, nx, nq, nz, sim.period, x0.ctypes.data_as(_D),
-                             *(a.ctypes.data_as(_D) for a in per_joint), float(spec.pwm_load),
+                             None if F is None else F.ctypes.data_as(_D), *(a.ctypes.data_as(_D) for a in per_joint), float(spec.pwm_load),
                              float(ADC_FULL_SCALE), STATUS_DRIVERS_OFF, X.ctypes.data_as(_D), U.ctypes.data_as(_D),
                              S.ctypes.data_as(ctypes.POINTER(ctypes.c_uint)), Z.ctypes.data_as(_D),
                              C.ctypes.data_as(ctypes.POINTER(ctypes.c_uint16)), XB.ctypes.data_as(_D),
@@ -223,6 +224,11 @@ def _run_board(scenario, controller, n: int) -> dict:
     controller.k = n
     controller.log = {"counts": list(C), "x_board": list(XB), "tau_cmd": list(TAU), "status": [int(v) for v in S]}
     return {"x": X, "y": X[:n].copy(), "r": R, "u": U, "status": S.astype(int), "z": Z}
+
+
+def _factors(sim: RobotSimulator):
+    """The scaled plant's link factors as a contiguous array, or None for the nominal plant."""
+    return np.ascontiguousarray(sim.link_factors, dtype=float) if sim.scaled_links else None
 
 
 def _raise_for(rc: int, period: float) -> None:
@@ -266,8 +272,9 @@ def run(scenario, controller, n_steps: int) -> dict:
     R = np.ascontiguousarray(R)
     controller.reset()
     step_fn, state = controller.c_entry()
+    F = _factors(sim)
     rc = _library(sim)(step_fn, state, n, nx, nu, controller.nr, nz, sim.period,
-                       x0.ctypes.data_as(_D), R.ctypes.data_as(_D), X.ctypes.data_as(_D), U.ctypes.data_as(_D),
+                       x0.ctypes.data_as(_D), None if F is None else F.ctypes.data_as(_D), R.ctypes.data_as(_D), X.ctypes.data_as(_D), U.ctypes.data_as(_D),
                        S.ctypes.data_as(ctypes.POINTER(ctypes.c_uint)), Z.ctypes.data_as(_D))
     _raise_for(rc, sim.period)
     return {"x": X, "y": X[:n].copy(), "r": R, "u": U, "status": S.astype(int), "z": Z}

@@ -61,13 +61,13 @@ def compile_c(fun: ca.Function, cache_dir: Path, *, extra_source: str = "", tag:
 #: a plain C entry point to the generated integrator ``{fn}``: called through ctypes it costs a few
 #: microseconds, where a CasADi external call with its DM conversions costs tens
 _PERIOD_ENTRY = r"""
-int plant_period(const double *x, const double *u, double t, double *x_next)
+int plant_period(const double *x, const double *u, double t, const double *f, double *x_next)
 {
     static casadi_real w[{fn}_SZ_W + 1];
     static casadi_int iw[{fn}_SZ_IW + 1];
-    const casadi_real *arg[{fn}_SZ_ARG + 3];
+    const casadi_real *arg[{fn}_SZ_ARG + 4];
     casadi_real *res[{fn}_SZ_RES + 1];
-    arg[0] = x; arg[1] = u; arg[2] = &t; res[0] = x_next;
+    arg[0] = x; arg[1] = u; arg[2] = &t; arg[3] = f; res[0] = x_next;  /* f: the scaled plant's factors */
     return {fn}(arg, res, iw, w, 0);
 }
 """
@@ -84,13 +84,14 @@ def _compiled_period(fun: ca.Function, cache_dir: Path, nx: int):
     dp = ctypes.POINTER(ctypes.c_double)
     call = lib.plant_period
     call.restype = ctypes.c_int
-    call.argtypes = [dp, dp, ctypes.c_double, dp]
+    call.argtypes = [dp, dp, ctypes.c_double, dp, dp]
 
-    def step(x, u, t):
+    def step(x, u, t, f=None):
         x = np.ascontiguousarray(x, dtype=float)
         u = np.ascontiguousarray(u, dtype=float)
+        fp = None if f is None else np.ascontiguousarray(f, dtype=float).ctypes.data_as(dp)
         out = np.empty(nx)
-        if call(x.ctypes.data_as(dp), u.ctypes.data_as(dp), float(t), out.ctypes.data_as(dp)):
+        if call(x.ctypes.data_as(dp), u.ctypes.data_as(dp), float(t), fp, out.ctypes.data_as(dp)):
             raise RuntimeError(f"the compiled plant integrator {fun.name()} failed at t = {t}")
         return out
 
@@ -118,7 +119,7 @@ class RobotSimulator:
     """
 
     def __init__(self, plant, *, period: float, substeps: int = 10, disturbance=None,
-                 compiled: bool = False, cache_dir: str | Path | None = None):
+                 compiled: bool = False, cache_dir: str | Path | None = None, scaled_links: bool = False):
         if substeps < 1 or int(substeps) != substeps:
             raise ValueError(f"substeps must be a positive integer, got {substeps!r}")
         if not (period > 0):
@@ -132,22 +133,35 @@ class RobotSimulator:
         x = ca.SX.sym("x", 2 * n)
         u = ca.SX.sym("u", n)
         t = ca.SX.sym("t")
-        fd = plant.forward_dynamics
+        f = ca.SX.sym("f", 3 * n)
+        #: with ``scaled_links`` the integrator takes each link's [mass, COM, inertia] factors as an
+        #: input (``RigidBodyPlant.forward_dynamics_scaled``): one compiled integrator for every drawn plant
+        self.scaled_links = bool(scaled_links)
+        self._link_factors = np.ones(3 * n)
 
         def rhs(xx, uu, tt):
             d = disturbance(tt) if disturbance is not None else 0
-            return ca.vertcat(xx[n:], fd(xx[:n], xx[n:], uu + d))
+            if self.scaled_links:
+                return ca.vertcat(xx[n:], plant.forward_dynamics_scaled(xx[:n], xx[n:], uu + d, f))
+            return ca.vertcat(xx[n:], plant.forward_dynamics(xx[:n], xx[n:], uu + d))
 
         xt = ca.vertcat(x, t)
         x_next = _rk4(rhs, x, u, t, self.dt)
-        sub = ca.Function("rk4_substep", [xt, u], [ca.vertcat(x_next, t + self.dt)])
+        sub_in = [xt, u, f] if self.scaled_links else [xt, u]
+        sub = ca.Function("rk4_substep", sub_in, [ca.vertcat(x_next, t + self.dt)])
         acc = sub.mapaccum("rk4_period_acc", self.substeps)
         X0 = ca.MX.sym("x", 2 * n)
         U = ca.MX.sym("u", n)
         T0 = ca.MX.sym("t")
-        out = acc(ca.vertcat(X0, T0), ca.repmat(U, 1, self.substeps))
-        period_fun = ca.Function(f"{plant.name}_rk4_period", [X0, U, T0], [out[:2 * n, -1]],
-                                 ["x", "u", "t"], ["x_next"])
+        F = ca.MX.sym("f", 3 * n)
+        if self.scaled_links:
+            out = acc(ca.vertcat(X0, T0), ca.repmat(U, 1, self.substeps), ca.repmat(F, 1, self.substeps))
+            period_fun = ca.Function(f"{plant.name}_rk4_period_scaled", [X0, U, T0, F], [out[:2 * n, -1]],
+                                     ["x", "u", "t", "f"], ["x_next"])
+        else:
+            out = acc(ca.vertcat(X0, T0), ca.repmat(U, 1, self.substeps))
+            period_fun = ca.Function(f"{plant.name}_rk4_period", [X0, U, T0], [out[:2 * n, -1]],
+                                     ["x", "u", "t"], ["x_next"])
         #: the integrator over one period as a CasADi function (uncompiled), for the compiled loop
         self.period_function = period_fun
         #: where compiled integrators are kept
@@ -158,10 +172,28 @@ class RobotSimulator:
         self._disturbance_fun = (None if disturbance is None else
                                  ca.Function("disturbance", [tt], [ca.vec(disturbance(tt))]))
 
+    @property
+    def link_factors(self) -> np.ndarray:
+        """Each link's [mass, COM, inertia] factors (3 nq,), ones = the nominal plant (``scaled_links`` only)."""
+        return self._link_factors.copy()
+
+    @link_factors.setter
+    def link_factors(self, f) -> None:
+        f = np.asarray(f, dtype=float).reshape(-1)
+        if not self.scaled_links:
+            raise ValueError("this simulator integrates the nominal plant; build it with scaled_links=True "
+                             "to draw link factors")
+        if f.shape != self._link_factors.shape or not np.all(np.isfinite(f)) or not np.all(f > 0):
+            raise ValueError(f"link factors must be {self._link_factors.size} positive finite numbers "
+                             f"([mass, COM, inertia] per link), got {f.tolist()}")
+        self._link_factors = f
+
     def step(self, x, u, t):
         """State after one controller period from ``x`` with ``u`` held."""
         if self._compiled_step is not None:
-            return self._compiled_step(x, u, t)
+            return self._compiled_step(x, u, t, self._link_factors if self.scaled_links else None)
+        if self.scaled_links:
+            return np.array(self._period_fun(x, u, t, self._link_factors), dtype=float).reshape(-1)
         return np.array(self._period_fun(x, u, t), dtype=float).reshape(-1)
 
     def measure(self, x):
