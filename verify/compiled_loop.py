@@ -29,69 +29,66 @@ import hashlib
 import numpy as np
 
 from codegen.host import HostController
-from .plant_sim import RobotSimulator, compile_c
+from .plant_sim import RobotSimulator, compile_c, plant_c_source
 
-#: the C driver appended to the CasADi-generated integrator ``{fn}``;
-#: ``cl_run`` returns 0, k + 1 when x(k + 1) is not finite, or -(k + 1)
-#: when the integrator failed at sample k
-_DRIVER = r"""
-#include <math.h>
-#include <stdlib.h>
+#: the loops in C, appended to the CasADi-generated integrator with its helpers
+#: (:data:`verify.plant_sim.PLANT_C`); each returns 0, k + 1 when x(k + 1) is not finite, or
+#: -(k + 1) when the integrator failed at sample k (-(n_steps + 1): out of memory).
+#:
+#: ``cl_run``: the generated step (``<p>_step`` of the host build) on the full state.
+#: ``cl_run_board``: the measured loop (:class:`verify.closed_loop.FirmwareController`): the
+#: potentiometers (calibration inverted, rounded to the nearest code, clipped to 12 bits),
+#: ``<p>_fw_step`` of the host build, the duty the PWM pins carry (``BoardSpec.pin_duty``), the
+#: driver's torque, one sample of delay and the safe state; each line is the Python model's
+#: operation, in its order.
+_LOOPS = r"""
+#include <stdint.h>
 #include <string.h>
 
 typedef unsigned (*cl_step_t)(void *state, const float *x, const float *r, float *u);
+typedef unsigned (*cl_fw_step_t)(void *board, const uint16_t *counts, float *duty, uint8_t *dir);
+typedef void (*cl_estimate_t)(const void *board, float *x);
+
+/* the plant's period from X[k] to X[k + 1]: 0 to go on, else the loop's return value */
+static long cl_advance(plant_work_t *p, double *X, long k, long nx, double period, const double *u,
+                       const double *F)
+{
+    int ret = plant_work_period(p, X + k * nx, u, (double)k * period, F, X + (k + 1) * nx, nx);
+    return ret < 0 ? -(k + 1) : (ret > 0 ? k + 1 : 0);
+}
+
+static void cl_record_z(double *Z, long row, long nz, const void *state)
+{
+    long i;
+    for (i = 0; i < nz; ++i) Z[row * nz + i] = (double)((const float *)state)[i];
+}
 
 long cl_run(cl_step_t step, void *state, long n_steps, long nx, long nu, long nr, long nz,
             double period, const double *x0, const double *F, const double *R, double *X, double *U,
             unsigned *S, double *Z)
 {
-    casadi_int sz_arg, sz_res, sz_iw, sz_w;
+    plant_work_t p;
     long k, i, rc = 0;
-    {fn}_work(&sz_arg, &sz_res, &sz_iw, &sz_w);
-    const casadi_real **arg = calloc((size_t)sz_arg + 4, sizeof *arg);
-    casadi_real **res = calloc((size_t)sz_res + 1, sizeof *res);
-    casadi_int *iw = calloc((size_t)sz_iw + 1, sizeof *iw);
-    casadi_real *w = calloc((size_t)sz_w + 1, sizeof *w);
+    int ok = plant_work_open(&p);
     float *xf = calloc((size_t)nx + 1, sizeof *xf), *rf = calloc((size_t)nr + 1, sizeof *rf);
     float *uf = calloc((size_t)nu + 1, sizeof *uf);
     double *ud = calloc((size_t)nu + 1, sizeof *ud);
-    double t;
-    if (!arg || !res || !iw || !w || !xf || !rf || !uf || !ud) { rc = -(n_steps + 1); goto done; }
+    if (!ok || !xf || !rf || !uf || !ud) { rc = -(n_steps + 1); goto done; }
     memcpy(X, x0, (size_t)nx * sizeof *X);
-    for (i = 0; i < nz; ++i) Z[i] = (double)((const float *)state)[i];
-    for (k = 0; k < n_steps; ++k) {
-        const double *x = X + k * nx;
-        double *x_next = X + (k + 1) * nx;
-        for (i = 0; i < nx; ++i) xf[i] = (float)x[i];
+    cl_record_z(Z, 0, nz, state);
+    for (k = 0; k < n_steps && rc == 0; ++k) {
+        for (i = 0; i < nx; ++i) xf[i] = (float)X[k * nx + i];
         for (i = 0; i < nr; ++i) rf[i] = (float)R[k * nr + i];
         S[k] = step(state, xf, nr ? rf : NULL, uf);
         for (i = 0; i < nu; ++i) U[k * nu + i] = ud[i] = (double)uf[i];
-        for (i = 0; i < nz; ++i) Z[(k + 1) * nz + i] = (double)((const float *)state)[i];
-        t = (double)k * period;
-        arg[0] = x; arg[1] = ud; arg[2] = &t; arg[3] = F; res[0] = x_next;  /* F: link factors or NULL */
-        if ({fn}(arg, res, iw, w, 0)) { rc = -(k + 1); break; }
-        for (i = 0; i < nx; ++i)
-            if (!isfinite(x_next[i])) { rc = k + 1; break; }
-        if (rc) break;
+        cl_record_z(Z, k + 1, nz, state);
+        rc = cl_advance(&p, X, k, nx, period, ud, F);
     }
 done:
-    free(arg); free(res); free(iw); free(w); free(xf); free(rf); free(uf); free(ud);
+    plant_work_close(&p);
+    free(xf); free(rf); free(uf); free(ud);
     return rc;
 }
-"""
-
-#: the measured loop (:class:`verify.closed_loop.FirmwareController`) in C: the potentiometers
-#: (calibration inverted, rounded to the nearest code, clipped to 12 bits), ``<p>_fw_step`` of the host
-#: build, the duty the PWM pins carry (``BoardSpec.pin_duty``), the driver's torque, one sample of delay
-#: and the safe state, then the plant; each line is the Python model's operation, in its order
-_BOARD_DRIVER = r"""
-#include <math.h>
-#include <stdint.h>
-#include <stdlib.h>
-#include <string.h>
-
-typedef unsigned (*cl_fw_step_t)(void *board, const uint16_t *counts, float *duty, uint8_t *dir);
-typedef void (*cl_estimate_t)(const void *board, float *x);
 
 long cl_run_board(cl_fw_step_t fw_step, cl_estimate_t estimate, void *board, long n_steps, long nx, long nq,
                   long nz, double period, const double *x0, const double *F, const double *cmin, const double *qmin,
@@ -99,23 +96,17 @@ long cl_run_board(cl_fw_step_t fw_step, cl_estimate_t estimate, void *board, lon
                   unsigned drivers_off, double *X, double *U, unsigned *S, double *Z, uint16_t *C,
                   double *XB, double *TAU)
 {
-    casadi_int sz_arg, sz_res, sz_iw, sz_w;
+    plant_work_t p;
     long k, i, rc = 0;
-    {fn}_work(&sz_arg, &sz_res, &sz_iw, &sz_w);
-    const casadi_real **arg = calloc((size_t)sz_arg + 4, sizeof *arg);
-    casadi_real **res = calloc((size_t)sz_res + 1, sizeof *res);
-    casadi_int *iw = calloc((size_t)sz_iw + 1, sizeof *iw);
-    casadi_real *w = calloc((size_t)sz_w + 1, sizeof *w);
+    int ok = plant_work_open(&p);
     float *duty = calloc((size_t)nq + 1, sizeof *duty), *xb = calloc((size_t)nx + 1, sizeof *xb);
     uint8_t *dir = calloc((size_t)nq + 1, sizeof *dir);
     double *pending = calloc((size_t)nq + 1, sizeof *pending), *applied = calloc((size_t)nq + 1, sizeof *applied);
-    double t;
-    if (!arg || !res || !iw || !w || !duty || !xb || !dir || !pending || !applied) { rc = -(n_steps + 1); goto done; }
+    if (!ok || !duty || !xb || !dir || !pending || !applied) { rc = -(n_steps + 1); goto done; }
     memcpy(X, x0, (size_t)nx * sizeof *X);
-    for (i = 0; i < nz; ++i) Z[i] = (double)((const float *)board)[i];
-    for (k = 0; k < n_steps; ++k) {
+    cl_record_z(Z, 0, nz, board);
+    for (k = 0; k < n_steps && rc == 0; ++k) {
         const double *x = X + k * nx;
-        double *x_next = X + (k + 1) * nx;
         uint16_t *counts = C + k * nq;
         unsigned status;
         for (i = 0; i < nq; ++i) {
@@ -137,16 +128,12 @@ long cl_run_board(cl_fw_step_t fw_step, cl_estimate_t estimate, void *board, lon
             U[k * nq + i] = applied[i];
             pending[i] = tau;
         }
-        for (i = 0; i < nz; ++i) Z[(k + 1) * nz + i] = (double)((const float *)board)[i];
-        t = (double)k * period;
-        arg[0] = x; arg[1] = applied; arg[2] = &t; arg[3] = F; res[0] = x_next;  /* F: link factors or NULL */
-        if ({fn}(arg, res, iw, w, 0)) { rc = -(k + 1); break; }
-        for (i = 0; i < nx; ++i)
-            if (!isfinite(x_next[i])) { rc = k + 1; break; }
-        if (rc) break;
+        cl_record_z(Z, k + 1, nz, board);
+        rc = cl_advance(&p, X, k, nx, period, applied, F);
     }
 done:
-    free(arg); free(res); free(iw); free(w); free(duty); free(xb); free(dir); free(pending); free(applied);
+    plant_work_close(&p);
+    free(duty); free(xb); free(dir); free(pending); free(applied);
     return rc;
 }
 """
@@ -171,29 +158,19 @@ def applies(scenario, controller) -> bool:
 
 
 def _library(sim: RobotSimulator):
+    """Both loops, built once per integrator (and cached on disk by :func:`verify.plant_sim.compile_c`)."""
     fun = sim.period_function
-    driver = _DRIVER.replace("{fn}", fun.name())
-    digest = hashlib.sha256(driver.encode()).hexdigest()[:8]
-    lib = ctypes.CDLL(str(compile_c(fun, sim.cache_dir, extra_source=driver, tag=f"loop{digest}")))
-    run = lib.cl_run
-    run.restype = ctypes.c_long
-    run.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_long, ctypes.c_long, ctypes.c_long, ctypes.c_long,
-                    ctypes.c_long, ctypes.c_double, _D, _D, _D, _D, _D, ctypes.POINTER(ctypes.c_uint), _D]
-    return run
-
-
-def _board_library(sim: RobotSimulator):
-    fun = sim.period_function
-    driver = _BOARD_DRIVER.replace("{fn}", fun.name())
-    digest = hashlib.sha256(driver.encode()).hexdigest()[:8]
-    lib = ctypes.CDLL(str(compile_c(fun, sim.cache_dir, extra_source=driver, tag=f"board{digest}")))
-    run_board = lib.cl_run_board
-    run_board.restype = ctypes.c_long
+    source = plant_c_source(fun, _LOOPS)
+    digest = hashlib.sha256(source.encode()).hexdigest()[:8]
+    lib = ctypes.CDLL(str(compile_c(fun, sim.cache_dir, extra_source=source, tag=f"loops{digest}")))
     L = ctypes.c_long
-    run_board.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, L, L, L, L, ctypes.c_double,
-                          _D, _D, _D, _D, _D, _D, ctypes.c_double, ctypes.c_double, ctypes.c_uint,
-                          _D, _D, ctypes.POINTER(ctypes.c_uint), _D, ctypes.POINTER(ctypes.c_uint16), _D, _D]
-    return run_board
+    lib.cl_run.restype = lib.cl_run_board.restype = L
+    lib.cl_run.argtypes = [ctypes.c_void_p, ctypes.c_void_p, L, L, L, L, L, ctypes.c_double,
+                           _D, _D, _D, _D, _D, ctypes.POINTER(ctypes.c_uint), _D]
+    lib.cl_run_board.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, L, L, L, L, ctypes.c_double,
+                                 _D, _D, _D, _D, _D, _D, ctypes.c_double, ctypes.c_double, ctypes.c_uint,
+                                 _D, _D, ctypes.POINTER(ctypes.c_uint), _D, ctypes.POINTER(ctypes.c_uint16), _D, _D]
+    return lib
 
 
 def _run_board(scenario, controller, n: int) -> dict:
@@ -212,13 +189,13 @@ def _run_board(scenario, controller, n: int) -> dict:
                  (spec.counts_at_min, spec.q_at_min, spec.rad_per_count, spec.actuator_constant)]
     controller.reset()
     fw_step, estimate, state = board.c_entry()
-    F = _factors(sim)
-    rc = _board_library(sim)(fw_step, estimate, state, n, nx, nq, nz, sim.period, x0.ctypes.data_as(_D),
-                             None if F is None else F.ctypes.data_as(_D), *(a.ctypes.data_as(_D) for a in per_joint), float(spec.pwm_load),
-                             float(ADC_FULL_SCALE), STATUS_DRIVERS_OFF, X.ctypes.data_as(_D), U.ctypes.data_as(_D),
-                             S.ctypes.data_as(ctypes.POINTER(ctypes.c_uint)), Z.ctypes.data_as(_D),
-                             C.ctypes.data_as(ctypes.POINTER(ctypes.c_uint16)), XB.ctypes.data_as(_D),
-                             TAU.ctypes.data_as(_D))
+    rc = _library(sim).cl_run_board(fw_step, estimate, state, n, nx, nq, nz, sim.period, x0.ctypes.data_as(_D),
+                                    _factors(sim),
+                                    *(a.ctypes.data_as(_D) for a in per_joint), float(spec.pwm_load),
+                                    float(ADC_FULL_SCALE), STATUS_DRIVERS_OFF, X.ctypes.data_as(_D),
+                                    U.ctypes.data_as(_D), S.ctypes.data_as(ctypes.POINTER(ctypes.c_uint)),
+                                    Z.ctypes.data_as(_D), C.ctypes.data_as(ctypes.POINTER(ctypes.c_uint16)),
+                                    XB.ctypes.data_as(_D), TAU.ctypes.data_as(_D))
     _raise_for(rc, sim.period)
     # the controller's own record, as its Python step keeps it
     controller.k = n
@@ -227,8 +204,8 @@ def _run_board(scenario, controller, n: int) -> dict:
 
 
 def _factors(sim: RobotSimulator):
-    """The scaled plant's link factors as a contiguous array, or None for the nominal plant."""
-    return np.ascontiguousarray(sim.link_factors, dtype=float) if sim.scaled_links else None
+    """A pointer to the scaled plant's link factors (it keeps the array alive), or NULL for the nominal plant."""
+    return np.ascontiguousarray(sim.link_factors, dtype=float).ctypes.data_as(_D) if sim.scaled_links else None
 
 
 def _raise_for(rc: int, period: float) -> None:
@@ -272,9 +249,9 @@ def run(scenario, controller, n_steps: int) -> dict:
     R = np.ascontiguousarray(R)
     controller.reset()
     step_fn, state = controller.c_entry()
-    F = _factors(sim)
-    rc = _library(sim)(step_fn, state, n, nx, nu, controller.nr, nz, sim.period,
-                       x0.ctypes.data_as(_D), None if F is None else F.ctypes.data_as(_D), R.ctypes.data_as(_D), X.ctypes.data_as(_D), U.ctypes.data_as(_D),
-                       S.ctypes.data_as(ctypes.POINTER(ctypes.c_uint)), Z.ctypes.data_as(_D))
+    rc = _library(sim).cl_run(step_fn, state, n, nx, nu, controller.nr, nz, sim.period,
+                              x0.ctypes.data_as(_D), _factors(sim),
+                              R.ctypes.data_as(_D), X.ctypes.data_as(_D), U.ctypes.data_as(_D),
+                              S.ctypes.data_as(ctypes.POINTER(ctypes.c_uint)), Z.ctypes.data_as(_D))
     _raise_for(rc, sim.period)
     return {"x": X, "y": X[:n].copy(), "r": R, "u": U, "status": S.astype(int), "z": Z}

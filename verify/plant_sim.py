@@ -58,17 +58,66 @@ def compile_c(fun: ca.Function, cache_dir: Path, *, extra_source: str = "", tag:
     return lib
 
 
-#: a plain C entry point to the generated integrator ``{fn}``: called through ctypes it costs a few
-#: microseconds, where a CasADi external call with its DM conversions costs tens
-_PERIOD_ENTRY = r"""
-int plant_period(const double *x, const double *u, double t, const double *f, double *x_next)
+#: C helpers around the CasADi-generated integrator ``{fn}``, in every library built from it: its work
+#: arrays, and one period from x with u held (f: the scaled plant's link factors, or NULL), returning 0,
+#: -1 when the integrator failed, 1 when x_next is not finite
+PLANT_C = r"""
+#include <math.h>
+#include <stdlib.h>
+
+typedef struct {
+    const casadi_real **arg;
+    casadi_real **res;
+    casadi_int *iw;
+    casadi_real *w;
+} plant_work_t;
+
+static int plant_work_open(plant_work_t *p)
 {
-    static casadi_real w[{fn}_SZ_W + 1];
-    static casadi_int iw[{fn}_SZ_IW + 1];
-    const casadi_real *arg[{fn}_SZ_ARG + 4];
-    casadi_real *res[{fn}_SZ_RES + 1];
-    arg[0] = x; arg[1] = u; arg[2] = &t; arg[3] = f; res[0] = x_next;  /* f: the scaled plant's factors */
-    return {fn}(arg, res, iw, w, 0);
+    casadi_int sz_arg, sz_res, sz_iw, sz_w;
+    {fn}_work(&sz_arg, &sz_res, &sz_iw, &sz_w);
+    p->arg = calloc((size_t)sz_arg + 4, sizeof *p->arg);
+    p->res = calloc((size_t)sz_res + 1, sizeof *p->res);
+    p->iw = calloc((size_t)sz_iw + 1, sizeof *p->iw);
+    p->w = calloc((size_t)sz_w + 1, sizeof *p->w);
+    return p->arg && p->res && p->iw && p->w;
+}
+
+static void plant_work_close(plant_work_t *p)
+{
+    free(p->arg); free(p->res); free(p->iw); free(p->w);
+}
+
+static int plant_work_period(plant_work_t *p, const double *x, const double *u, double t, const double *f,
+                             double *x_next, long nx)
+{
+    long i;
+    p->arg[0] = x; p->arg[1] = u; p->arg[2] = &t; p->arg[3] = f; p->res[0] = x_next;
+    if ({fn}(p->arg, p->res, p->iw, p->w, 0)) return -1;
+    for (i = 0; i < nx; ++i)
+        if (!isfinite(x_next[i])) return 1;
+    return 0;
+}
+"""
+
+
+def plant_c_source(fun: ca.Function, extra: str) -> str:
+    """:data:`PLANT_C` and ``extra`` (C that uses it) for the integrator ``fun``, ``{fn}`` filled in."""
+    return (PLANT_C + extra).replace("{fn}", fun.name())
+
+
+#: a plain C entry point to the integrator: called through ctypes it costs a few microseconds, where a
+#: CasADi external call with its DM conversions costs tens; 0, or -1 when the integrator failed
+_PERIOD_ENTRY = r"""
+int plant_period(const double *x, const double *u, double t, const double *f, double *x_next, long nx)
+{
+    static plant_work_t work;
+    static int opened = 0;
+    if (!opened) {
+        if (!plant_work_open(&work)) return -1;
+        opened = 1;
+    }
+    return plant_work_period(&work, x, u, t, f, x_next, nx) < 0 ? -1 : 0;
 }
 """
 
@@ -77,21 +126,18 @@ def _compiled_period(fun: ca.Function, cache_dir: Path, nx: int):
     """``(x, u, t) -> x_next`` through the gcc build of ``fun`` (a plain C entry point, ctypes)."""
     import ctypes
 
-    sz_arg, sz_res, sz_iw, sz_w = fun.sz_arg(), fun.sz_res(), fun.sz_iw(), fun.sz_w()
-    entry = (_PERIOD_ENTRY.replace("{fn}_SZ_ARG", str(sz_arg)).replace("{fn}_SZ_RES", str(sz_res))
-             .replace("{fn}_SZ_IW", str(sz_iw)).replace("{fn}_SZ_W", str(sz_w)).replace("{fn}", fun.name()))
-    lib = ctypes.CDLL(str(compile_c(fun, cache_dir, extra_source=entry, tag="step")))
+    lib = ctypes.CDLL(str(compile_c(fun, cache_dir, extra_source=plant_c_source(fun, _PERIOD_ENTRY), tag="step")))
     dp = ctypes.POINTER(ctypes.c_double)
     call = lib.plant_period
     call.restype = ctypes.c_int
-    call.argtypes = [dp, dp, ctypes.c_double, dp, dp]
+    call.argtypes = [dp, dp, ctypes.c_double, dp, dp, ctypes.c_long]
 
     def step(x, u, t, f=None):
         x = np.ascontiguousarray(x, dtype=float)
         u = np.ascontiguousarray(u, dtype=float)
         fp = None if f is None else np.ascontiguousarray(f, dtype=float).ctypes.data_as(dp)
         out = np.empty(nx)
-        if call(x.ctypes.data_as(dp), u.ctypes.data_as(dp), float(t), fp, out.ctypes.data_as(dp)):
+        if call(x.ctypes.data_as(dp), u.ctypes.data_as(dp), float(t), fp, out.ctypes.data_as(dp), nx):
             raise RuntimeError(f"the compiled plant integrator {fun.name()} failed at t = {t}")
         return out
 
