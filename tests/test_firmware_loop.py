@@ -166,9 +166,9 @@ def test_pin_duty_is_the_io_layers_rule(built):
     L = spec.pwm_load
     n = np.array([0, 1, 2, L // 2, L - 1, L, L + 1])
     d = (n / (L + 1)).astype(np.float32)
-    np.testing.assert_array_equal(firmware_loop.pin_duty(spec, d), np.minimum(n, L) / (L + 1))
-    assert firmware_loop.pin_duty(spec, np.float32([-0.5]))[0] == 0.0
-    assert firmware_loop.pin_duty(spec, np.float32([np.nan]))[0] == 0.0
+    np.testing.assert_array_equal(spec.pin_duty(d), np.minimum(n, L) / (L + 1))
+    assert spec.pin_duty(np.float32([-0.5]))[0] == 0.0
+    assert spec.pin_duty(np.float32([np.nan]))[0] == 0.0
 
 
 def test_gate_in_the_pipeline_shape(built):

@@ -450,7 +450,7 @@ def plain_pinocchio_loop_s(st, n: int) -> float | None:
     """
     from plants.reference import PinocchioDynamics
 
-    from .plant_sim import RobotSimulator
+    from .plant_sim import RobotSimulator, rk4_step
 
     sc = st.scenario
     sim = sc.simulator
@@ -460,7 +460,7 @@ def plain_pinocchio_loop_s(st, n: int) -> float | None:
     ts = np.arange(n) * sim.period
     R, D = sc.references(ts), sim.disturbance_samples(ts)
 
-    def f(x, tau):
+    def f(x, tau, _t):
         return np.concatenate([x[nq:], dyn.aba(x[:nq], x[nq:], tau)])
 
     t0 = time.perf_counter()
@@ -469,11 +469,7 @@ def plain_pinocchio_loop_s(st, n: int) -> float | None:
         u, z = law.numpy_step(x, R[k], z)
         tau = np.clip(u, law.u_min, law.u_max) + D[k]
         for _ in range(sim.substeps):
-            k1 = f(x, tau)
-            k2 = f(x + 0.5 * h * k1, tau)
-            k3 = f(x + 0.5 * h * k2, tau)
-            k4 = f(x + h * k3, tau)
-            x = x + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
+            x = rk4_step(f, x, tau, 0.0, h)
     return (time.perf_counter() - t0) / n
 
 

@@ -47,7 +47,7 @@ from codegen.emulator import EmulatorError, Tm4c1294
 
 from .closed_loop import FirmwareController, Trajectory, simulate
 
-__all__ = ["FIL_ANGLE_COUNTS", "FIL_TORQUE_COUNTS", "FirmwareLoopRun", "actuator_torque", "host_run", "pin_duty",
+__all__ = ["FIL_ANGLE_COUNTS", "FIL_TORQUE_COUNTS", "FirmwareLoopRun", "actuator_torque", "host_run",
            "run"]
 
 #: The FIL run and the host run are the same C (the board layer and the law) built for two
@@ -117,11 +117,6 @@ def actuator_torque(emu: Tm4c1294, spec) -> tuple[np.ndarray, dict]:
         duty[j] = emu.pwm_duty(spec.pwm_outputs[j], spec.pwm_pins[j])
     tau = np.where(enabled, spec.torque(duty, direction), 0.0)
     return tau, {"duty": duty, "dir": direction, "enabled": enabled, "undriven_dir": undriven}
-
-
-def pin_duty(spec, duty) -> np.ndarray:
-    """The duty the PWM pins carry (:meth:`codegen.board.BoardSpec.pin_duty`)."""
-    return spec.pin_duty(duty)
 
 
 def host_run(art, spec, scenario, n_steps=None) -> Trajectory:

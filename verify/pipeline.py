@@ -670,10 +670,8 @@ def _expected_work(design: Path) -> float:
     runs do not start last); a file that cannot be read sorts first and
     fails there, as it would anyway.
     """
-    import tomllib
-
     try:
-        cfg = tomllib.loads(Path(design).read_text(encoding="utf-8"))
+        cfg = design_file.read(design)
         rate = float(cfg["law"]["rate_hz"])
         scen = cfg.get("scenario", {}).get("options", cfg.get("scenario", {}))
         ref = cfg.get("reference", {}).get("options", cfg.get("reference", {}))
@@ -681,7 +679,7 @@ def _expected_work(design: Path) -> float:
         substeps = float(scen["substeps"]) if "substeps" in scen else (
             1.0 / (rate * float(scen["rk4_step"])) if "rk4_step" in scen else 1.0)
         return duration * rate * substeps
-    except (OSError, ValueError, KeyError, TypeError, ZeroDivisionError, tomllib.TOMLDecodeError):
+    except (OSError, ValueError, KeyError, TypeError, ZeroDivisionError):
         return float("inf")
 
 

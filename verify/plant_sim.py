@@ -20,7 +20,8 @@ import casadi as ca
 import numpy as np
 
 
-def _rk4(f, x, u, t, h):
+def rk4_step(f, x, u, t, h):
+    """One classical RK4 step of ``x' = f(x, u, t)`` with u held (CasADi or numpy values alike)."""
     k1 = f(x, u, t)
     k2 = f(x + 0.5 * h * k1, u, t + 0.5 * h)
     k3 = f(x + 0.5 * h * k2, u, t + 0.5 * h)
@@ -192,7 +193,7 @@ class RobotSimulator:
             return ca.vertcat(xx[n:], plant.forward_dynamics(xx[:n], xx[n:], uu + d))
 
         xt = ca.vertcat(x, t)
-        x_next = _rk4(rhs, x, u, t, self.dt)
+        x_next = rk4_step(rhs, x, u, t, self.dt)
         sub_in = [xt, u, f] if self.scaled_links else [xt, u]
         sub = ca.Function("rk4_substep", sub_in, [ca.vertcat(x_next, t + self.dt)])
         acc = sub.mapaccum("rk4_period_acc", self.substeps)

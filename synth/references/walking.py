@@ -496,12 +496,10 @@ class WalkingReference:
 
     def __call__(self, t, h=DIFF_STEP):
         """``(q_d, v_d, a_d)`` at time t (the table row when t is a sample time)."""
-        t = float(t)
-        if h == DIFF_STEP and len(self.t) > 1:
-            i = int(round((t - self.t[0]) / (self.t[1] - self.t[0])))
-            if 0 <= i < len(self.t) and abs(self.t[i] - t) <= GRID_SNAP:
-                return self.q[i].copy(), self.v[i].copy(), self.a[i].copy()
-        return self.qva_at(t, h)
+        if h != DIFF_STEP:
+            return self.qva_at(float(t), h)
+        Q, V, A = self.many([float(t)])
+        return Q[0], V[0], A[0]
 
 
 def support_margin(plan: GaitPlan, t, zmp, feet_xy):
