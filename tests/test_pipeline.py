@@ -214,6 +214,26 @@ def test_a_failed_check_fails_the_build_and_keeps_the_last_good_one(tmp_path, ar
     assert "verification failed" in (out / "summary.md").read_text()
 
 
+@pytest.mark.parametrize("module, name, value, check", [
+    ("verify.firmware_loop", "FIL_ANGLE_COUNTS", -1.0, "firmware_in_the_loop"),  # the image's run: 0 rad off
+    ("verify.closed_loop", "CERTIFICATE_REL_F32", 1e-15, "certificate"),  # C vs numpy margin: ~1e-7
+])
+def test_the_firmware_loop_and_certificate_checks_fail_the_build_too(tmp_path, arm2_build, monkeypatch, module,
+                                                                     name, value, check):
+    """The newer gates bind like the others: an impossible tolerance fails the build, nothing is installed."""
+    import importlib
+
+    out = tmp_path / "out"
+    shutil.copytree(arm2_build, out / "arm2_pdff")
+    before = (out / "arm2_pdff" / "metrics.json").read_text()
+    monkeypatch.setattr(importlib.import_module(module), name, value)
+    with pytest.raises(VerificationFailed) as exc:
+        build(DESIGNS / "arm2_pdff.toml", out, duration=0.2, with_plots=False)
+    assert [c.name for c in exc.value.failed] == [check]
+    assert (out / "arm2_pdff" / "metrics.json").read_text() == before
+    assert sorted(x.name for x in out.iterdir()) == ["arm2_pdff"]
+
+
 def test_compare_with_a_missing_or_foreign_design(tmp_path):
     p = tmp_path / "arm2_pdff.toml"
     p.write_text('compare_with = "nope"\n' + (DESIGNS / "arm2_pdff.toml").read_text())
