@@ -10,7 +10,7 @@ DESIGNS := $(wildcard designs/*.toml)
 # designs built in parallel by `make synth` (one process each)
 JOBS   ?= $(shell nproc 2>/dev/null || echo 1)
 
-.PHONY: all setup cross synth test bench docs golden fuzz misra fil clean
+.PHONY: all setup cross synth test bench docs golden fuzz misra fil campaign clean
 
 all: synth
 
@@ -48,6 +48,12 @@ synth: setup
 # vector in the emulated TM4C1294 against the simulated plant (make synth runs the first 0.5 s)
 fil: setup
 	$(PY) -m verify.firmware_loop $(DESIGNS)
+
+# every design's full robustness campaign (verify.campaign: [campaign] runs, ~1375 drawn plants each) on a
+# local Dask cluster of this machine's cores, or SCHEDULER=tcp://host:8786; reports in build/campaigns/
+SCHEDULER ?=
+campaign: setup
+	$(PY) -m verify.campaign $(if $(SCHEDULER),--scheduler $(SCHEDULER)) $(DESIGNS)
 
 # regenerate the golden figures (designs/golden/*.json) from fresh builds,
 # full length and the end-to-end test's window; review the diff

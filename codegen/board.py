@@ -356,14 +356,17 @@ class BoardSpec:
 
     # -- the models of the hardware (the host loop uses them) --------------------------------------
 
-    def counts(self, q) -> np.ndarray:
+    def counts(self, q, noise=None) -> np.ndarray:
         """The ADC model: joint angles (rad) -> counts, the calibration inverted and rounded to the nearest code.
 
-        Ideal converter (no noise, no offset beyond the calibration), clipped
-        to the 12-bit range 0..4095.
+        An ideal converter (no offset beyond the calibration), clipped to the
+        12-bit range 0..4095; ``noise`` (nq,), in counts, is added to the
+        reading before it is rounded (None: none).
         """
         q = np.asarray(q, float).reshape(self.nq)
         c = np.asarray(self.counts_at_min, float) + (q - np.asarray(self.q_at_min)) / np.asarray(self.rad_per_count)
+        if noise is not None:
+            c = c + np.asarray(noise, float).reshape(self.nq)
         return np.clip(np.rint(c), 0, ADC_FULL_SCALE).astype(np.uint16)
 
     def joint_angle(self, counts) -> np.ndarray:
@@ -586,6 +589,7 @@ class HostBoard:
         from .host import _load_private
 
         self.spec = spec
+        self.prefix = prefix
         self.nq, self.nx, self.nr, self.nz = spec.nq, int(nx), int(nr), int(nz)
         self._lib = lib = _load_private(host_lib)
         size = lib[f"{prefix}_board_size"]
@@ -646,6 +650,20 @@ class HostBoard:
         addr = ctypes.c_void_p
         return (ctypes.cast(self._fw_step, addr).value, ctypes.cast(self._estimate, addr).value,
                 ctypes.addressof(self._board))
+
+    def monitor_entry(self) -> tuple[int, int | None]:
+        """Addresses of ``<p>_board_reference`` and of the law's ``<p>_certificate`` (None without one).
+
+        For a loop written in C that evaluates the certificate on what each step saw
+        (``verify.compiled_loop.board_loop``).
+        """
+        addr = ctypes.c_void_p
+        try:
+            cert = self._lib[f"{self.prefix}_certificate"]
+        except AttributeError:
+            cert = None
+        return (ctypes.cast(self._reference, addr).value,
+                None if cert is None else ctypes.cast(cert, addr).value)
 
     def estimate(self) -> np.ndarray:
         """The x = [q, v_hat] the law got at the latest step (``<p>_board_estimate``)."""

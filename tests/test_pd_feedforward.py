@@ -28,7 +28,8 @@ def test_chosen_gains_satisfy_both_bounds(arm2, circle):
     d = pdf.design(arm2, rate_hz=1000.0, reference=circle)
     kp = np.diag(d.Kp).min()
     assert kp > d.k_h
-    v, a = circle.sup_norms(1000.0)
+    v, a = (s * (1.0 + pdf.OPTIONS["sup_headroom"].default) for s in circle.sup_norms(1000.0))
+    assert (d.v_sup, d.a_sup) == pytest.approx((v, a), rel=1e-12)  # the reference's, with the headroom
     assert d.k_h == pytest.approx(d.bounds.k_M * a + d.bounds.k_C2 * v ** 2 + d.bounds.k_g)
     assert np.diag(d.Kv).min() > d.kv_min
     # the certificate inequality itself, recomputed here at the design's eps

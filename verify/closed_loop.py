@@ -97,6 +97,9 @@ class FirmwareController:
     glitches : dict, optional
         ``{k: counts}``: the ADC reading of sample k replaced by these counts
         (fault-injection scenarios).
+    noise : (N, nq) array, optional
+        Added to the reading of sample k, in ADC counts, before it is rounded
+        (a campaign's sensor noise; ``BoardSpec.counts`` with ``noise``).
 
     Attributes
     ----------
@@ -105,10 +108,11 @@ class FirmwareController:
         ``tau_cmd`` (torque computed at k, applied at k + 1), ``status``.
     """
 
-    def __init__(self, host_board, *, glitches: dict | None = None):
+    def __init__(self, host_board, *, glitches: dict | None = None, noise=None):
         self.board = host_board
         self.spec = host_board.spec
         self.glitches = dict(glitches or {})
+        self.noise = None if noise is None else np.asarray(noise, dtype=float)
         self.reset()
 
     def reset(self):
@@ -125,7 +129,8 @@ class FirmwareController:
     def step(self, x, r):
         """One sample: the applied torque over this period and the board's status."""
         n = self.spec.nq
-        counts = self.spec.counts(np.asarray(x, float)[:n])
+        counts = self.spec.counts(np.asarray(x, float)[:n],
+                                  noise=None if self.noise is None else self.noise[self.k])
         if self.k in self.glitches:
             counts = np.asarray(self.glitches[self.k], dtype=np.uint16).reshape(n)
         duty, direction, status = self.board.step(counts)

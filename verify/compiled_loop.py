@@ -48,6 +48,8 @@ _LOOPS = r"""
 typedef unsigned (*cl_step_t)(void *state, const float *x, const float *r, float *u);
 typedef unsigned (*cl_fw_step_t)(void *board, const uint16_t *counts, float *duty, uint8_t *dir);
 typedef void (*cl_estimate_t)(const void *board, float *x);
+typedef void (*cl_reference_t)(uint32_t k, float *r);
+typedef float (*cl_certificate_t)(const float *x, const float *r, const float *z);
 
 /* the plant's period from X[k] to X[k + 1]: 0 to go on, else the loop's return value */
 static long cl_advance(plant_work_t *p, double *X, long k, long nx, double period, const double *u,
@@ -91,18 +93,20 @@ done:
 }
 
 long cl_run_board(cl_fw_step_t fw_step, cl_estimate_t estimate, void *board, long n_steps, long nx, long nq,
-                  long nz, double period, const double *x0, const double *F, const double *cmin, const double *qmin,
-                  const double *rpc, const double *kact, double load, double full_scale,
-                  unsigned drivers_off, double *X, double *U, unsigned *S, double *Z, uint16_t *C,
-                  double *XB, double *TAU)
+                  long nz, long nr, double period, const double *x0, const double *F, const double *cmin,
+                  const double *qmin, const double *rpc, const double *kact, double load, double full_scale,
+                  unsigned drivers_off, const double *noise, cl_reference_t reference,
+                  cl_certificate_t certificate, double *X, double *U, unsigned *S, double *Z, uint16_t *C,
+                  double *XB, double *TAU, double *M)
 {
     plant_work_t p;
     long k, i, rc = 0;
     int ok = plant_work_open(&p);
     float *duty = calloc((size_t)nq + 1, sizeof *duty), *xb = calloc((size_t)nx + 1, sizeof *xb);
+    float *zb = calloc((size_t)nz + 1, sizeof *zb), *rb = calloc((size_t)nr + 1, sizeof *rb);
     uint8_t *dir = calloc((size_t)nq + 1, sizeof *dir);
     double *pending = calloc((size_t)nq + 1, sizeof *pending), *applied = calloc((size_t)nq + 1, sizeof *applied);
-    if (!ok || !duty || !xb || !dir || !pending || !applied) { rc = -(n_steps + 1); goto done; }
+    if (!ok || !duty || !xb || !zb || !rb || !dir || !pending || !applied) { rc = -(n_steps + 1); goto done; }
     memcpy(X, x0, (size_t)nx * sizeof *X);
     cl_record_z(Z, 0, nz, board);
     for (k = 0; k < n_steps && rc == 0; ++k) {
@@ -110,14 +114,20 @@ long cl_run_board(cl_fw_step_t fw_step, cl_estimate_t estimate, void *board, lon
         uint16_t *counts = C + k * nq;
         unsigned status;
         for (i = 0; i < nq; ++i) {
-            double c = rint(cmin[i] + (x[i] - qmin[i]) / rpc[i]);
+            /* the reading's noise in counts (campaigns) before the converter rounds it */
+            double c = rint(cmin[i] + (x[i] - qmin[i]) / rpc[i] + (noise ? noise[k * nq + i] : 0.0));
             c = c < 0.0 ? 0.0 : (c > full_scale ? full_scale : c);
             counts[i] = (uint16_t)c;
         }
+        if (certificate) memcpy(zb, board, (size_t)nz * sizeof *zb); /* z before the step: the monitor's */
         status = fw_step(board, counts, duty, dir);
         S[k] = status;
         estimate(board, xb);
         for (i = 0; i < nx; ++i) XB[k * nx + i] = (double)xb[i];
+        if (certificate) { /* the law's monitor on what the step saw: x of the estimator, r(k), z */
+            reference((uint32_t)k, rb);
+            M[k] = (double)certificate(xb, rb, zb);
+        }
         for (i = 0; i < nq; ++i) {
             float d = duty[i] > 1.0f ? 1.0f : duty[i];
             double n = (double)floorf(d * (float)(load + 1.0) + 0.5f);
@@ -133,7 +143,7 @@ long cl_run_board(cl_fw_step_t fw_step, cl_estimate_t estimate, void *board, lon
     }
 done:
     plant_work_close(&p);
-    free(duty); free(xb); free(dir); free(pending); free(applied);
+    free(duty); free(xb); free(zb); free(rb); free(dir); free(pending); free(applied);
     return rc;
 }
 """
@@ -159,48 +169,112 @@ def applies(scenario, controller) -> bool:
 
 def _library(sim: RobotSimulator):
     """Both loops, built once per integrator (and cached on disk by :func:`verify.plant_sim.compile_c`)."""
+    return bind(ctypes.CDLL(str(library_path(sim))))
+
+
+def library_path(sim: RobotSimulator):
+    """The shared library of both loops around ``sim``'s integrator (built once, cached on disk)."""
     fun = sim.period_function
     source = plant_c_source(fun, _LOOPS)
     digest = hashlib.sha256(source.encode()).hexdigest()[:8]
-    lib = ctypes.CDLL(str(compile_c(fun, sim.cache_dir, extra_source=source, tag=f"loops{digest}")))
-    L = ctypes.c_long
+    return compile_c(fun, sim.cache_dir, extra_source=source, tag=f"loops{digest}")
+
+
+def bind(lib):
+    """Declare the loops' C signatures on a loaded library (also a copy loaded by a campaign worker)."""
+    L, P = ctypes.c_long, ctypes.c_void_p
     lib.cl_run.restype = lib.cl_run_board.restype = L
-    lib.cl_run.argtypes = [ctypes.c_void_p, ctypes.c_void_p, L, L, L, L, L, ctypes.c_double,
+    lib.cl_run.argtypes = [P, P, L, L, L, L, L, ctypes.c_double,
                            _D, _D, _D, _D, _D, ctypes.POINTER(ctypes.c_uint), _D]
-    lib.cl_run_board.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, L, L, L, L, ctypes.c_double,
+    lib.cl_run_board.argtypes = [P, P, P, L, L, L, L, L, ctypes.c_double,
                                  _D, _D, _D, _D, _D, _D, ctypes.c_double, ctypes.c_double, ctypes.c_uint,
-                                 _D, _D, ctypes.POINTER(ctypes.c_uint), _D, ctypes.POINTER(ctypes.c_uint16), _D, _D]
+                                 _D, P, P,
+                                 _D, _D, ctypes.POINTER(ctypes.c_uint), _D, ctypes.POINTER(ctypes.c_uint16), _D, _D,
+                                 _D]
     return lib
 
 
-def _run_board(scenario, controller, n: int) -> dict:
+def board_loop(lib, board, *, x0, n_steps: int, period: float, factors=None, noise=None,
+               monitor: bool = False) -> dict:
+    """The measured loop of ``board`` (a :class:`codegen.board.HostBoard`) in C, from arrays only.
+
+    Parameters
+    ----------
+    lib : ctypes.CDLL
+        The loops' library (:func:`library_path`, :func:`bind`).
+    board : codegen.board.HostBoard
+        Reset here; its state is the loop's.
+    x0 : (nx,) initial plant state.
+    factors : (3 nq,) or None
+        The scaled plant's link factors (the library's integrator must take them), None: nominal.
+    noise : (n_steps, nq) or None
+        Added to each reading in ADC counts before it is rounded (sensor noise), None: none.
+    monitor : bool
+        Also evaluate the law's certificate ``<p>_certificate`` on what the step saw at each sample.
+
+    Returns
+    -------
+    dict
+        ``rc`` (0, or the loop's failure code: see :func:`raise_for`), ``x`` (N+1, nx), ``u`` (N, nq: the
+        applied torque), ``status`` (N,), ``z`` (N+1, nz), ``counts``, ``x_board``, ``tau_cmd`` and,
+        with ``monitor``, ``margin`` (N,).
+    """
     from codegen.board import ADC_FULL_SCALE
 
     from .closed_loop import STATUS_DRIVERS_OFF
 
-    sim, spec, board = scenario.simulator, controller.spec, controller.board
-    t = np.arange(n) * sim.period
-    R = scenario.references(t)
-    x0 = np.ascontiguousarray(scenario.x0, dtype=float)
-    nx, nq, nz = x0.size, spec.nq, board.nz
+    spec = board.spec
+    n = int(n_steps)
+    x0 = np.ascontiguousarray(x0, dtype=float)
+    nx, nq, nz, nr = x0.size, spec.nq, board.nz, board.nr
     X, U, S, Z = np.zeros((n + 1, nx)), np.zeros((n, nq)), np.zeros(n, dtype=np.uint32), np.zeros((n + 1, nz))
-    C, XB, TAU = np.zeros((n, nq), dtype=np.uint16), np.zeros((n, board.nx)), np.zeros((n, nq))
+    C, XB, TAU, M = (np.zeros((n, nq), dtype=np.uint16), np.zeros((n, board.nx)), np.zeros((n, nq)),
+                     np.zeros(max(n, 1)))
     per_joint = [np.ascontiguousarray(v, dtype=float) for v in
                  (spec.counts_at_min, spec.q_at_min, spec.rad_per_count, spec.actuator_constant)]
-    controller.reset()
+    keep = []  # arrays whose pointers the call holds
+
+    def ptr(a, shape):
+        if a is None:
+            return None
+        a = np.ascontiguousarray(a, dtype=float)
+        if a.shape != shape:
+            raise ValueError(f"expected an array of shape {shape}, got {a.shape}")
+        keep.append(a)
+        return a.ctypes.data_as(_D)
+
+    reference, certificate = board.monitor_entry() if monitor else (None, None)
+    if monitor and certificate is None:
+        raise ValueError(f"{board.prefix}: the law has no certificate to monitor")
+    board.reset()
     fw_step, estimate, state = board.c_entry()
-    rc = _library(sim).cl_run_board(fw_step, estimate, state, n, nx, nq, nz, sim.period, x0.ctypes.data_as(_D),
-                                    _factors(sim),
-                                    *(a.ctypes.data_as(_D) for a in per_joint), float(spec.pwm_load),
-                                    float(ADC_FULL_SCALE), STATUS_DRIVERS_OFF, X.ctypes.data_as(_D),
-                                    U.ctypes.data_as(_D), S.ctypes.data_as(ctypes.POINTER(ctypes.c_uint)),
-                                    Z.ctypes.data_as(_D), C.ctypes.data_as(ctypes.POINTER(ctypes.c_uint16)),
-                                    XB.ctypes.data_as(_D), TAU.ctypes.data_as(_D))
-    _raise_for(rc, sim.period)
+    rc = lib.cl_run_board(fw_step, estimate, state, n, nx, nq, nz, nr, period, x0.ctypes.data_as(_D),
+                          ptr(factors, (3 * nq,)), *(a.ctypes.data_as(_D) for a in per_joint),
+                          float(spec.pwm_load), float(ADC_FULL_SCALE), STATUS_DRIVERS_OFF,
+                          ptr(noise, (n, nq)), reference, certificate,
+                          X.ctypes.data_as(_D), U.ctypes.data_as(_D), S.ctypes.data_as(ctypes.POINTER(ctypes.c_uint)),
+                          Z.ctypes.data_as(_D), C.ctypes.data_as(ctypes.POINTER(ctypes.c_uint16)),
+                          XB.ctypes.data_as(_D), TAU.ctypes.data_as(_D), M.ctypes.data_as(_D))
+    out = {"rc": int(rc), "x": X, "u": U, "status": S.astype(int), "z": Z, "counts": C, "x_board": XB,
+           "tau_cmd": TAU}
+    if monitor:
+        out["margin"] = M[:n]
+    return out
+
+
+def _run_board(scenario, controller, n: int) -> dict:
+    sim = scenario.simulator
+    R = scenario.references(np.arange(n) * sim.period)
+    noise = None if controller.noise is None else controller.noise[:n]
+    run = board_loop(_library(sim), controller.board, x0=scenario.x0, n_steps=n, period=sim.period,
+                     factors=sim.link_factors if sim.scaled_links else None, noise=noise)
+    raise_for(run["rc"], sim.period)
     # the controller's own record, as its Python step keeps it
     controller.k = n
-    controller.log = {"counts": list(C), "x_board": list(XB), "tau_cmd": list(TAU), "status": [int(v) for v in S]}
-    return {"x": X, "y": X[:n].copy(), "r": R, "u": U, "status": S.astype(int), "z": Z}
+    controller.log = {"counts": list(run["counts"]), "x_board": list(run["x_board"]),
+                      "tau_cmd": list(run["tau_cmd"]), "status": [int(v) for v in run["status"]]}
+    X = run["x"]
+    return {"x": X, "y": X[:n].copy(), "r": R, "u": run["u"], "status": run["status"], "z": run["z"]}
 
 
 def _factors(sim: RobotSimulator):
@@ -208,7 +282,8 @@ def _factors(sim: RobotSimulator):
     return np.ascontiguousarray(sim.link_factors, dtype=float).ctypes.data_as(_D) if sim.scaled_links else None
 
 
-def _raise_for(rc: int, period: float) -> None:
+def raise_for(rc: int, period: float) -> None:
+    """The loops' failure code as the Python loop's exception (0: nothing)."""
     if rc > 0:
         raise FloatingPointError(f"plant state became non-finite at t = {(rc - 1) * period + period:.4f} s; "
                                  "the closed loop is unstable or the integrator step too large")
@@ -253,5 +328,5 @@ def run(scenario, controller, n_steps: int) -> dict:
                               x0.ctypes.data_as(_D), _factors(sim),
                               R.ctypes.data_as(_D), X.ctypes.data_as(_D), U.ctypes.data_as(_D),
                               S.ctypes.data_as(ctypes.POINTER(ctypes.c_uint)), Z.ctypes.data_as(_D))
-    _raise_for(rc, sim.period)
+    raise_for(rc, sim.period)
     return {"x": X, "y": X[:n].copy(), "r": R, "u": U, "status": S.astype(int), "z": Z}

@@ -10,6 +10,7 @@ A design file (``designs/<name>.toml``) declares one experiment::
     [scenario]   kind = "...", ...                      # verify.scenarios.SCENARIOS
     [codegen]    prefix = "...", target = true
     [board]      sensors, drivers, estimator, pins (verify.board)        # optional: the rig
+    [campaign]   runs, spreads, noise, seed (verify.campaign)             # optional: drawn plants
     [[variants]] name = "...", paper = {...}, law.options = {...}   # rows of a paper's table
     [variant_grid] name = "...", "law.options.n_preview" = [1, 10]  # optional grid over the rows
 
@@ -37,8 +38,8 @@ class DesignFileError(ValueError):
 
 #: allowed keys of each table of a design file (the option tables are open: their schemas check them)
 KEYS = {
-    "": ("title", "compare_with", "plant", "reference", "law", "scenario", "codegen", "board", "variants",
-         "variant_grid"),
+    "": ("title", "compare_with", "plant", "reference", "law", "scenario", "codegen", "board", "campaign",
+         "variants", "variant_grid"),
     "plant": ("robot", "urdf", "options"),
     "law": ("family", "rate_hz", "options"),
     "codegen": ("prefix", "target"),
@@ -169,6 +170,7 @@ def validate(cfg: dict, path) -> dict:
     if "reference" in cfg:
         _need_str(_need_table(cfg, "reference", path), "kind", _where(path, "reference"))
     _need_table(cfg, "board", path, required=False)  # its keys: verify.board.BOARD_OPTIONS
+    _need_table(cfg, "campaign", path, required=False)  # its keys: verify.campaign.OPTIONS
     cg = _need_table(cfg, "codegen", path)
     _check_keys(cg, "codegen", path)
     prefix = _need_str(cg, "prefix", _where(path, "codegen"))

@@ -48,6 +48,10 @@ def render() -> str:
 
     lines += ["## The rig: `[board]`", ""]
     lines += _section("`[board]`", "`verify.board.BOARD_OPTIONS` (defaults: seed 003's rig)", BOARD_OPTIONS)
+    from .campaign import OPTIONS as CAMPAIGN_OPTIONS
+
+    lines += ["## Robustness campaigns: `[campaign]`", ""]
+    lines += _section("`[campaign]`", "`verify.campaign.OPTIONS`", CAMPAIGN_OPTIONS)
     lines += ["## Experiments: `[scenario] kind` and its keys", ""]
     for kind in sorted(SCENARIOS):
         mod = importlib.import_module(SCENARIOS[kind])

@@ -41,11 +41,11 @@ from codegen.host import HostController
 from synth import references
 from synth.options import OptionError
 
-from . import board as board_mod, design_file, firmware_loop, golden, progress, tolerances
+from . import board as board_mod, campaign as campaign_mod, design_file, firmware_loop, golden, progress, tolerances
 from .closed_loop import (STATUS_OUTSIDE_CERTIFICATE, FirmwareController, NumpyController, certificate_comparison,
                           host_step_from_state, per_step_comparison, processor_in_the_loop, simulate)
 from .metrics import trajectory_agreement, tracking_metrics
-from .report import plot_firmware_loop, plot_measured_loop, plot_tracking, write_report
+from .report import plot_campaign, plot_firmware_loop, plot_measured_loop, plot_tracking, write_report
 from .scenarios import Check, Compared, scenario_module
 
 
@@ -557,6 +557,9 @@ def build(design_path, out_root="build", *, duration: float | None = None, updat
         fil, fil_checks, fil_run = (firmware_loop.gate(st, art, spec, measured=traj_m) if spec is not None
                                     else ({"applies": False, "reason": no_board}, [], None))
         checks += fil_checks
+        # the short robustness campaign (verify.campaign): drawn plants, noise, the measured loop
+        camp = campaign_mod.stage(st, art, spec, short=True)
+        checks += camp.checks
         rows = variant_rows(st, duration=duration)
         vsummary, vlines = (scenario.variants_summary(rows) if (rows and scenario.variants_summary) else ({}, []))
         manifest = json.loads(Path(art.manifest).read_text())
@@ -581,6 +584,7 @@ def build(design_path, out_root="build", *, duration: float | None = None, updat
             "measured_loop": measured,
             "budget": budget,
             "firmware_in_the_loop": fil,
+            "campaign": camp.metrics,
             "variants": rows,
             "variants_summary": vsummary,
             "codegen": {"prefix": art.prefix, "digest": art.digest,
@@ -614,6 +618,11 @@ def build(design_path, out_root="build", *, duration: float | None = None, updat
         if with_plots and fil_run is not None and fil_run.trajectory is not None:
             plots += plot_firmware_loop(fil_run, tmp, output_names=scenario.output_names, u_names=law.u_names,
                                         u_max=law.u_max, title=name)
+        if with_plots and camp.results:
+            plots += plot_campaign(camp.results, camp.worst, traj_m, tmp, output_names=scenario.output_names,
+                                   title=name)
+        if camp.results:
+            (tmp / "campaign_runs.json").write_text(json.dumps(_json_safe(camp.results), indent=1) + "\n")
         (tmp / "metrics.json").write_text(json.dumps(metrics, indent=2, sort_keys=True) + "\n")
         write_report(tmp, name=name, title=cfg.get("title", name), design=design, law=law,
                      scenario=scenario, metrics=metrics, plots=plots, variant_lines=vlines)

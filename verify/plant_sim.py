@@ -176,6 +176,7 @@ class RobotSimulator:
         self.substeps = int(substeps)
         self.dt = self.period / self.substeps
         self._disturbance = disturbance
+        self._compiled = bool(compiled)
         n = plant.nq
         x = ca.SX.sym("x", 2 * n)
         u = ca.SX.sym("u", n)
@@ -218,6 +219,17 @@ class RobotSimulator:
         tt = ca.SX.sym("t")
         self._disturbance_fun = (None if disturbance is None else
                                  ca.Function("disturbance", [tt], [ca.vec(disturbance(tt))]))
+
+    def with_scaled_links(self, *, disturbance: bool = True, compiled: bool | None = None) -> "RobotSimulator":
+        """This simulator (period, substeps, cache) with the link factors as an input: the campaigns' plant.
+
+        ``disturbance=False`` leaves this simulator's disturbance out; ``compiled`` (default: as this
+        one) builds its Python-loop step with gcc.
+        """
+        return RobotSimulator(self.plant, period=self.period, substeps=self.substeps,
+                              disturbance=self._disturbance if disturbance else None,
+                              compiled=self._compiled if compiled is None else compiled,
+                              cache_dir=self.cache_dir, scaled_links=True)
 
     @property
     def link_factors(self) -> np.ndarray:

@@ -226,6 +226,92 @@ def firmware_loop_lines(m) -> list[str]:
     return lines
 
 
+def campaign_lines(m: dict, *, full_command: str = "make campaign") -> list[str]:
+    """The robustness-campaign section of report.md from ``metrics["campaign"]`` (verify.campaign)."""
+    lines = ["### Robustness campaign (verify.campaign, on Dask)", ""]
+    if not m.get("applies", False):
+        return lines + [f"No campaign: {m.get('reason', 'not run')}.", ""]
+    sp = m["spreads"]
+    pct = m["rms_error_percentiles"]
+    kind = "short campaign of `make synth`" if m.get("short") else "full campaign"
+    drawn = (f"every link's mass, centre-of-mass offset and inertia drawn off the model by up to ±{100 * sp['mass']:g} %, "
+             f"±{100 * sp['com']:g} %, ±{100 * sp['inertia']:g} %" if (sp["mass"] or sp["inertia"]) else
+             f"the CoM height drawn off the model by up to ±{100 * sp['com']:g} %")
+    lines += [f"The {kind}: {m['runs']} runs of {m['duration_s']:g} s ({m['samples_per_run']} samples), each with "
+              f"{drawn} (uniform, independent, seed {m['seed']}), reading noise {m['noise']:g} {m['noise_unit']}; "
+              f"{m['loop']}. "
+              + (f"The full campaign ({m['required_runs']} runs: ε = {m['epsilon']:g}, δ = {m['delta']:g}) is "
+                 f"`{full_command}`." if m.get("short") else ""), "",
+              f"**{m['statement']}.**", "",
+              "| figure | value |", "|---|---|",
+              f"| runs passed | {m['runs'] - m['failures']} of {m['runs']} |",
+              f"| the model's own plant, no noise, in the same loop | {_nominal(m['nominal'])} |",
+              f"| stable (finite, final error below {m['stable_error']:g}) | {100 * m['stable_fraction']:.1f} % |",
+              f"| inside joint ranges and actuator limits | {100 * m['within_limits_fraction']:.1f} % (runs "
+              f"outside: {', '.join(f'{k} {v}' for k, v in m['outside_runs'].items())}) |",
+              f"| runs with the drivers off (sensor fault) | {m['drivers_off_runs']} |",
+              f"| RMS tracking error: median / 90 % / 99 % / worst | {_cell(pct['50'])} / {_cell(pct['90'])} / "
+              f"{_cell(pct['99'])} / {_cell(m['worst_rms_error'])} |",
+              f"| worst run | #{m['worst_run']['index']} (factors {_fmt_list(m['worst_run']['factors'], '{:.3f}')}) |",
+              f"| one-sided bound on the failure probability (confidence 1 - {m['delta']:g}) | "
+              f"{m['failure_probability_bound']:.3g} |",
+              f"| speed | {m['wall_s']:.3g} s on {m['cores']} core(s): "
+              f"{_cell(m['runs_per_second_per_core'])} runs per second per core |"]
+    c = m.get("certificate", {})
+    if c.get("applies"):
+        mp = c["min_margin_percentiles"]
+        lines += [f"| certificate: runs outside the proof (margin < 0 at some sample) | {c['runs_outside']} of "
+                  f"{m['runs']} (the same runs as the status bit: {'yes' if c['same_runs'] else 'NO'}) |",
+                  f"| certificate: smallest margin of a run, 1 % / 10 % / 50 % | {_cell(mp['1'])} / {_cell(mp['10'])} "
+                  f"/ {_cell(mp['50'])} |"]
+    r = m.get("replay", {})
+    if r.get("text"):
+        lines += [f"| worst run replayed | {r['text']} |"]
+    lines += [""]
+    return lines
+
+
+def _nominal(n: dict) -> str:
+    if n["passed"]:
+        return f"passes (RMS error {n['rms_error']:.3g})"
+    why = [w for w, bad in (("unstable or not tracking", not n["stable"]), ("leaves its limits", not n["within_limits"]),
+                            (f"drivers off in {n['drivers_off_samples']} samples", n["drivers_off_samples"] > 0)) if bad]
+    return "**fails** too (" + ", ".join(why) + "): see the measured loop above"
+
+
+def plot_campaign(results: list, worst, nominal, out_dir: Path, *, output_names, title: str) -> list[str]:
+    """Histograms of the runs' RMS error (and smallest certificate margin) and the worst run beside the nominal."""
+    import matplotlib.pyplot as plt
+
+    rms = np.array([r["rms_error"] for r in results], float)
+    margins = np.array([r.get("min_margin") if r.get("min_margin") is not None else np.nan for r in results], float)
+    has_margin = np.isfinite(margins).any()
+    fig, axes = plt.subplots(1, 2 if has_margin else 1, figsize=(10 if has_margin else 6, 3.5), squeeze=False)
+    ax = axes[0, 0]
+    ax.hist(rms[np.isfinite(rms)], bins=30, color="C0")
+    ax.set_xlabel("RMS tracking error of a run (worst output)")
+    ax.set_ylabel("runs")
+    ax.set_title(f"{len(results)} runs ({int((~np.isfinite(rms)).sum())} diverged)")
+    if has_margin:
+        ax = axes[0, 1]
+        ax.hist(margins[np.isfinite(margins)], bins=30, color="C1")
+        ax.axvline(0.0, color="k", lw=0.8)
+        ax.set_xlabel("smallest certificate margin of a run")
+        ax.set_title("margin < 0: outside the proof")
+    fig.suptitle(f"{title}: campaign")
+    fig.tight_layout()
+    fig.savefig(out_dir / "campaign_histograms.png", dpi=110)
+    plt.close(fig)
+    names = ["campaign_histograms.png"]
+    if worst is not None:
+        trajs = {"nominal plant (measured loop)": nominal, "worst run of the campaign": worst} if nominal is not None \
+            else {"worst run of the campaign": worst}
+        _outputs_figure(trajs, out_dir / "campaign_worst.png", output_names=output_names,
+                        title=f"{title}: the campaign's worst run")
+        names.append("campaign_worst.png")
+    return names
+
+
 def _fmt_list(values, fmt="{:.3g}"):
     return ", ".join(fmt.format(v) for v in values)
 
@@ -348,6 +434,8 @@ def write_report(out_dir: Path, *, name: str, title: str, design, law, scenario,
     fil = m.get("firmware_in_the_loop")
     if fil and not (isinstance(fil, dict) and fil.get("applies") is False):  # robot designs with a board
         lines += firmware_loop_lines(fil)
+    if m.get("campaign"):
+        lines += campaign_lines(m["campaign"])
     cg = m["codegen"]
     lines += ["## Generated code", "", f"- Prefix `{cg['prefix']}`, digest `{cg['digest']}`.",
               f"- Target: {cg['target']}."]

@@ -228,6 +228,10 @@ OPTIONS = Schema(
            "no Kv passes the Lyapunov test unless lambda_min(Kp) > 2 k_h)", low=1.0, low_open=True),
     Option("kv_factor", 1.2, "-", "without kv: Kv at least this factor over the stability bound (ours)",
            low=1.0, low_open=True),
+    Option("sup_headroom", 0.01, "-", "the certified region's sup ||v_d||, sup ||a_d|| this fraction above the "
+           "reference's, so that r(k) rounded to float32 on the board stays inside it (without, the peak sample "
+           "sits on the boundary and rounds out by an ulp); k_h and the gains are checked with them (ours)",
+           low=0.0, high=1.0),
     Option("check_sampled", True, "-", "refuse gains whose loop, sampled at rate_hz with a zero-order hold and "
            "linearised about the reference, is unstable (ours)", kind="bool"),
 )
@@ -264,7 +268,7 @@ def design(plant, *, rate_hz: float, **options) -> PDFeedforwardDesign:
         raise ValueError(f"pd_feedforward: reference must be a synth.references.JointTrajectory (the design "
                          f"file's [reference] table), got {type(reference).__name__}")
     n = plant.nq
-    v_sup, a_sup = reference.sup_norms(rate_hz)
+    v_sup, a_sup = (v * (1.0 + opt["sup_headroom"]) for v in reference.sup_norms(rate_hz))
     bounds = model_bounds(plant)
     k_h = bounds.k_M * a_sup + bounds.k_C2 * v_sup ** 2 + bounds.k_g
     if kp is None:
