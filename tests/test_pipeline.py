@@ -214,12 +214,14 @@ def test_a_failed_check_fails_the_build_and_keeps_the_last_good_one(tmp_path, ar
     assert "verification failed" in (out / "summary.md").read_text()
 
 
-@pytest.mark.parametrize("module, name, value, check", [
-    ("verify.firmware_loop", "FIL_ANGLE_COUNTS", -1.0, "firmware_in_the_loop"),  # the image's run: 0 rad off
-    ("verify.closed_loop", "CERTIFICATE_REL_F32", 1e-15, "certificate"),  # C vs numpy margin: ~1e-7
+@pytest.mark.parametrize("module, name, value, checks", [
+    ("verify.firmware_loop", "FIL_ANGLE_COUNTS", -1.0, ["firmware_in_the_loop"]),  # the image's run: 0 rad off
+    # C vs numpy margin: ~1e-7, on the C run and on the campaign's worst run
+    ("verify.closed_loop", "CERTIFICATE_REL_F32", 1e-15, ["certificate", "campaign: certificate"]),
+    ("verify.tolerances", "COMPILED_LOOP_REL", -1.0, ["campaign: replay"]),  # C loop vs Python loop: 0 apart
 ])
-def test_the_firmware_loop_and_certificate_checks_fail_the_build_too(tmp_path, arm2_build, monkeypatch, module,
-                                                                     name, value, check):
+def test_the_firmware_loop_certificate_and_campaign_checks_fail_the_build_too(tmp_path, arm2_build, monkeypatch,
+                                                                              module, name, value, checks):
     """The newer gates bind like the others: an impossible tolerance fails the build, nothing is installed."""
     import importlib
 
@@ -229,7 +231,7 @@ def test_the_firmware_loop_and_certificate_checks_fail_the_build_too(tmp_path, a
     monkeypatch.setattr(importlib.import_module(module), name, value)
     with pytest.raises(VerificationFailed) as exc:
         build(DESIGNS / "arm2_pdff.toml", out, duration=0.2, with_plots=False)
-    assert [c.name for c in exc.value.failed] == [check]
+    assert [c.name for c in exc.value.failed] == checks
     assert (out / "arm2_pdff" / "metrics.json").read_text() == before
     assert sorted(x.name for x in out.iterdir()) == ["arm2_pdff"]
 

@@ -731,7 +731,6 @@ def full_campaign(design_path, out_root, *, client, runs: int | None = None, wit
     try:
         art = codegen.emit(st.law, tmp / "code", prefix=st.cfg["codegen"]["prefix"], target=False, board=spec)
         out = stage(st, art, spec, short=False, client=client, runs=runs)
-        shutil.rmtree(tmp / "code")
         failed = [c for c in out.checks if not c.passed]
         metrics = _json_safe({"design": st.name, "campaign": out.metrics, "checks": [c.as_dict() for c in out.checks]})
         if failed:
@@ -739,6 +738,17 @@ def full_campaign(design_path, out_root, *, client, runs: int | None = None, wit
         plots = []
         if with_plots:
             nominal = None
+            if spec is not None:  # the model's plant in the measured loop over a run's length, beside the worst
+                from dataclasses import replace
+
+                from codegen.board import HostBoard
+
+                from .closed_loop import FirmwareController, simulate
+
+                law = st.law
+                hb = HostBoard(art.host_lib, art.prefix, spec, nx=law.nx, nr=law.nr, nz=law.nz)
+                sc = replace(st.scenario, duration=out.metrics["duration_s"])
+                nominal = simulate(sc, FirmwareController(hb))
             plots = plot_campaign(out.results, out.worst, nominal, tmp, output_names=st.scenario.output_names,
                                   title=st.name)
         (tmp / "metrics.json").write_text(json.dumps(metrics, indent=2, sort_keys=True) + "\n")
@@ -747,6 +757,7 @@ def full_campaign(design_path, out_root, *, client, runs: int | None = None, wit
         lines += checks_lines(metrics["checks"]) + campaign_lines(metrics["campaign"])
         lines += ["## Plots", ""] + [f"![{p}]({p})" for p in plots] + [""]
         (tmp / "report.md").write_text("\n".join(lines), encoding="utf-8")
+        shutil.rmtree(tmp / "code")  # the campaign's own build of the design: the design's build is make synth's
         _install_dir(tmp, out_root / st.name)
         return out_root / st.name
     except BaseException:

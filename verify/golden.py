@@ -50,7 +50,9 @@ def lookup(metrics: dict, dotted: str):
 
 
 def _tol(dotted: str) -> float:
-    return tolerances.GOLDEN_REL_F32 if "generated_c" in dotted else tolerances.GOLDEN_REL_F64
+    # the campaign's runs are the generated float32 C in the loop
+    f32 = "generated_c" in dotted or dotted.startswith("campaign.")
+    return tolerances.GOLDEN_REL_F32 if f32 else tolerances.GOLDEN_REL_F64
 
 
 def _close(a, b, rel: float) -> bool:
