@@ -20,13 +20,12 @@ package installed but no build folder. A run's figures depend only on the
 seed and its index: the same seed gives the same figures on any number of
 workers (tested).
 
-The statement (the standard sample-size bound, e.g. Tempo, Calafiore and
-Dabbene, *Randomized Algorithms for Analysis and Control of Uncertain
-Systems*, the "additive Chernoff"/"one-sided" bound of Lemma 9.1): with
-``N >= ln(1/delta) / ln(1/(1 - epsilon))`` independent runs that all pass, the
-probability that a plant drawn from the same distribution fails is below
-epsilon with confidence 1 - delta. With failures the report gives the
-one-sided Clopper-Pearson bound at the same confidence instead.
+The statement (the sample-size bound of probabilistic robustness analysis,
+Tempo, Bai and Dabbene, Systems & Control Letters 1997, as issue 13 gives
+it): with ``N >= ln(1/delta) / ln(1/(1 - epsilon))`` independent runs that
+all pass, the probability that a plant drawn from the same distribution
+fails is below epsilon with confidence 1 - delta. With failures the report
+gives the one-sided Clopper-Pearson bound at the same confidence instead.
 
 What a run must do to pass: stay finite and track (the error over the last
 tenth of the run below ``stable_error``: "stable"), stay inside the robot's
@@ -111,6 +110,7 @@ def sample_size(epsilon: float, delta: float) -> int:
     """
     if not (0.0 < epsilon < 1.0 and 0.0 < delta < 1.0):
         raise ValueError(f"epsilon and delta must be in (0, 1), got {epsilon}, {delta}")
+    # a hair below the quotient: an exact integer quotient is not rounded up by its last bit
     return int(math.ceil(math.log(1.0 / delta) / math.log(1.0 / (1.0 - epsilon)) - 1e-12))
 
 

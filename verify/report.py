@@ -332,7 +332,8 @@ def checks_lines(checks: list) -> list[str]:
              "Every check below gates the build: had one failed, this build would not have been installed.", "",
              "| check | result | figures |", "|---|---|---|"]
     for c in checks:
-        lines.append(f"| {c['name']} | {'pass' if c['pass'] else '**FAIL**'} | {c['figures']} |")
+        figures = c["figures"].replace("|", "\\|")  # |du|, ||v||: a bare bar would end the table's cell
+        lines.append(f"| {c['name']} | {'pass' if c['pass'] else '**FAIL**'} | {figures} |")
     return lines + [""]
 
 
