@@ -88,3 +88,27 @@ def test_the_example_runs(tmp_path, monkeypatch):
     assert (tmp_path / "build" / "my_arm" / "manifest.json").is_file()
     # float32 C against the double numpy step over 1 s of a stable loop (measured 9.5e-9 rad)
     assert abs(namespace["traj_c"].output - namespace["traj_np"].output).max() < EXAMPLE_AGREEMENT_RAD
+
+
+def _campaign_rows():
+    """The README's short-campaign table: design -> its cells."""
+    block = README.split("## Robustness campaigns", 1)[1].split("\n## ", 1)[0]
+    rows = {}
+    for line in block.splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if len(cells) == 7 and cells[0].startswith("`"):
+            rows[cells[0].strip("`")] = cells[1:]
+    return rows
+
+
+def test_campaign_table_is_the_golden_short_campaigns():
+    rows = _campaign_rows()
+    designs = sorted(p.stem for p in (ROOT / "designs").glob("*.toml"))
+    assert sorted(rows) == designs, "every design's short campaign has a row"
+    for name, cells in rows.items():
+        g = json.loads((ROOT / "designs" / "golden" / f"{name}.json").read_text())["full"]
+        n = g["campaign.runs"]
+        want = [f"{n - g['campaign.failures']} of {n}", f"{100 * g['campaign.stable_fraction']:.0f} %",
+                f"{100 * g['campaign.within_limits_fraction']:.0f} %", str(g["campaign.certificate.runs_outside"]),
+                f"{g['campaign.worst_rms_error']:.3g}", "passes" if g["campaign.nominal.passed"] else "fails"]
+        assert cells == want, f"README campaign row of {name}: {cells} (golden: {want})"
