@@ -220,6 +220,10 @@ class HostController:
         """
         return ctypes.cast(self._step, ctypes.c_void_p).value, ctypes.addressof(self._state)
 
+    def certificate_entry(self) -> int | None:
+        """Address of ``<prefix>_certificate`` (None without a certificate), for a loop written in C."""
+        return ctypes.cast(self._certificate, ctypes.c_void_p).value if self.has_certificate else None
+
     def set_z(self, z):
         """Overwrite the internal state z (z is the struct's first member).
 

@@ -222,3 +222,31 @@ def test_summary_states_the_bound_only_when_every_run_passed(arm2):
     m = campaign.summarize(job, one_fails, opt, wall_s=1.0, cores=1)
     assert "does not hold" in m["statement"] and m["failures"] == 1
     assert m["worst_run"]["index"] == n - 1 and m["stable_fraction"] == pytest.approx((n - 1) / n)
+
+
+def test_state_loop_campaign_with_delay_is_its_python_model(arm2):
+    """loop = "state": the generated step on the noisy plant state, u applied a sample late; replayed exactly."""
+    st, art, spec, opt, job = arm2
+    table = {**st.cfg["campaign"], "loop": "state", "loop_reason": "the law without the board's estimator",
+             "state_noise": 1e-3, "short_runs": 4}
+    table.pop("adc_noise")
+    out = campaign.stage(replace(st, cfg={**st.cfg, "campaign": table}), art, spec, short=True)
+    assert [c.name for c in out.checks] == ["campaign: replay", "campaign: certificate"]
+    assert all(c.passed for c in out.checks), [c.figures for c in out.checks]
+    assert "the law without the board's estimator" in out.metrics["loop"]
+    state_job = campaign.build_job(st, art, spec, campaign.validate(table, has_board=True, where="x"), short=True)
+    run = campaign.drawn_run(state_job, 0)
+    assert np.all(run["u"][0] == 0.0)  # the first period carries no torque: one sample of delay
+    assert np.any(run["u"][1] != 0.0)
+
+
+def test_state_loop_needs_its_reason_and_its_own_noise():
+    base = {"stable_error": 0.1, "loop": "state"}
+    with pytest.raises(OptionError, match="loop_reason"):
+        campaign.validate(base, has_board=True, where="x")
+    with pytest.raises(OptionError, match="state_noise instead"):
+        campaign.validate({**base, "loop_reason": "why", "adc_noise": 0.5}, has_board=True, where="x")
+    with pytest.raises(OptionError, match="adc_noise instead"):
+        campaign.validate({"stable_error": 0.1, "state_noise": 1e-3}, has_board=True, where="x")
+    with pytest.raises(OptionError, match="no board"):
+        campaign.validate({"stable_error": 0.1, "loop": "measured"}, has_board=False, where="x")

@@ -90,6 +90,13 @@ OPTIONS = Schema(
            "(designs with a board)", low=0.0, high=1000.0),
     Option("output_noise", 0.0, "output unit", "RMS of the Gaussian noise on each measured value (designs "
            "without a board)", low=0.0),
+    Option("loop", "measured", "-", "a robot design's runs: the measured loop of its board (ADC, velocity estimate, "
+           "delay) or the generated step on the plant state with one sample of delay (needs loop_reason)",
+           kind="str", choices=("measured", "state")),
+    Option("loop_reason", None, "-", "why a board design's campaign runs on the plant state (loop = \"state\"): "
+           "stated in the report", kind="any"),
+    Option("state_noise", 0.0, "rad, rad/s", "loop = \"state\": RMS of the Gaussian noise on each state the step "
+           "reads", low=0.0),
     Option("disturbance", True, "-", "apply the experiment's disturbance torque (the seed's) in every run",
            kind="bool"),
     Option("stable_error", REQUIRED, "output unit", "a run is stable when its state stays finite and its "
@@ -136,6 +143,20 @@ def validate(table: dict, *, has_board: bool, where: str) -> dict:
     if not has_board and opt["adc_noise"]:
         raise OptionError(f"{where}: adc_noise applies to designs with a board (ADC counts); this design has none: "
                           "give output_noise instead", "adc_noise")
+    if not has_board and "loop" in table:
+        raise OptionError(f"{where}: loop chooses between a board's measured loop and the state loop of a robot "
+                          "design; this design has no board: remove it", "loop")
+    if opt["loop"] == "state":
+        why = opt["loop_reason"]
+        if not (isinstance(why, str) and why.strip()):
+            raise OptionError(f"{where}: loop = \"state\" leaves the board's ADC, estimator and pins out of the "
+                              "campaign: say why in loop_reason (a sentence for the report)", "loop_reason")
+        if opt["adc_noise"]:
+            raise OptionError(f"{where}: adc_noise applies to the measured loop; loop = \"state\" reads the state: "
+                              "give state_noise instead", "adc_noise")
+    elif opt["state_noise"]:
+        raise OptionError(f"{where}: state_noise applies to loop = \"state\"; the measured loop reads ADC counts: "
+                          "give adc_noise instead", "state_noise")
     if not has_board:
         given = sorted({"mass", "inertia"} & set(table))
         if given:
@@ -159,7 +180,7 @@ class CampaignJob:
     Attributes
     ----------
     design : str
-    kind : {"board", "linear"}
+    kind : {"board", "state", "linear"}
     n_steps, period : int, float
     x0 : (nx,) initial state
     desired : (n_steps, ny) what the output should follow
@@ -172,8 +193,9 @@ class CampaignJob:
     libraries : dict
         ``name -> bytes`` of the shared libraries the runs load.
     board : dict
-        Board runs: ``spec`` (codegen.board.BoardSpec), ``prefix``, ``nx``, ``nr``, ``nz``,
-        ``limits`` (q_min, q_max, v_max, tau_max), ``monitor`` (the law has a certificate).
+        Robot runs: ``nq``, ``limits`` (q_min, q_max, v_max, tau_max), ``monitor`` (the law has a
+        certificate); board runs also ``spec`` (codegen.board.BoardSpec), ``prefix``, ``nx``, ``nr``, ``nz``;
+        state runs ``reference`` (n_steps, nr) and ``digest``.
     linear : dict
         Linear runs: ``plant`` (robot name), ``options`` (its load options, with ``zc``), ``measure``,
         ``reference`` (n_steps, nr), ``digest`` (the host build's).
@@ -258,13 +280,15 @@ def nominal_run(job: CampaignJob) -> dict:
 def _draw_sizes(job: CampaignJob) -> tuple[int, int]:
     """(links, noisy readings per sample) of the job's runs."""
     if job.kind == "board":
-        return job.board["spec"].nq, job.board["spec"].nq
+        return job.board["nq"], job.board["nq"]
+    if job.kind == "state":
+        return job.board["nq"], job.x0.size
     return 1, (job.desired.shape[1] if job.linear["measure"] == "output" else job.x0.size)
 
 
 def simulate_plant(job: CampaignJob, factors, noise) -> dict:
     """One run with these link factors and reading noise; its arrays, ``factors`` and ``noise``."""
-    run = _run_board(job, factors, noise) if job.kind == "board" else _run_linear(job, factors, noise)
+    run = {"board": _run_board, "state": _run_state, "linear": _run_linear}[job.kind](job, factors, noise)
     run["factors"] = np.asarray(factors, float)
     run["noise"] = noise
     return run
@@ -277,6 +301,22 @@ def _run_board(job, factors, noise):
                                     factors=factors, noise=noise, monitor=bool(job.board["monitor"]))
 
 
+def _host_controller(job: CampaignJob, digest: str):
+    from codegen.host import HostController
+
+    return HostController(SimpleNamespace(manifest=_local_library(job, "manifest.json"),
+                                          host_lib=_local_library(job, "host.so"), digest=digest))
+
+
+def _run_state(job, factors, noise):
+    from . import compiled_loop
+
+    b = job.board
+    return compiled_loop.state_loop(_loops(job), _host_controller(job, b["digest"]), x0=job.x0, R=b["reference"],
+                                    n_steps=job.n_steps, period=job.period, factors=factors, noise=noise,
+                                    delayed=True, monitor=bool(b["monitor"]))
+
+
 def _run_linear(job: CampaignJob, factors, noise) -> dict:
     """The generated C step against the cart-table with its CoM height scaled by ``factors[1]``.
 
@@ -284,15 +324,12 @@ def _run_linear(job: CampaignJob, factors, noise) -> dict:
     what the step reads; with a certificate, the C monitor on what each step saw.
     """
     import plants
-    from codegen.host import HostController
 
     lin = job.linear
     opts = dict(lin["options"])
     opts["zc"] = float(opts["zc"]) * float(factors[1])  # the CoM height: the cart-table's one inertial parameter
     plant = plants.load(lin["plant"], **opts)
-    art = SimpleNamespace(manifest=_local_library(job, "manifest.json"), host_lib=_local_library(job, "host.so"),
-                          digest=lin["digest"])
-    ctrl = HostController(art)
+    ctrl = _host_controller(job, lin["digest"])
     ctrl.reset()
     n, nx = job.n_steps, job.x0.size
     X = np.zeros((n + 1, nx))
@@ -342,8 +379,8 @@ def run_figures(job: CampaignJob, index: int, run: dict) -> dict:
     out["final_max_error"] = float(np.abs(tail).max(initial=0.0)) if rc == 0 else float("inf")
     out["stable"] = bool(rc == 0 and out["final_max_error"] < job.stable_error)
     out["saturated_samples"] = int(np.count_nonzero(S & STATUS_SATURATED))
-    if job.kind == "board":
-        nq = job.board["spec"].nq
+    if job.kind in ("board", "state"):
+        nq = job.board["nq"]
         lim = job.board["limits"]
         q, v = X[:, :nq], X[:, nq:2 * nq]
         out["position_inside"] = bool(np.all((q >= lim["q_min"]) & (q <= lim["q_max"])))
@@ -409,11 +446,18 @@ def build_job(st, art, spec, opt: dict, *, short: bool) -> CampaignJob:
 
         loops = Path(compiled_loop.library_path(scaled)).read_bytes()
         plant = st.plant
-        limits = {"q_min": np.asarray(plant.q_min, float), "q_max": np.asarray(plant.q_max, float),
-                  "v_max": np.asarray(plant.v_max, float), "tau_max": np.asarray(plant.tau_max, float)}
+        robot = {"nq": plant.nq, "monitor": law.certificate is not None,
+                 "limits": {"q_min": np.asarray(plant.q_min, float), "q_max": np.asarray(plant.q_max, float),
+                            "v_max": np.asarray(plant.v_max, float), "tau_max": np.asarray(plant.tau_max, float)}}
+        if opt["loop"] == "state":
+            return CampaignJob(kind="state", noise=float(opt["state_noise"]),
+                               libraries={"host.so": host, "loops.so": loops,
+                                          "manifest.json": Path(art.manifest).read_bytes()},
+                               board={**robot, "reference": np.asarray(sc.references(t), float),
+                                      "digest": art.digest, "reason": opt["loop_reason"]}, **common)
         return CampaignJob(kind="board", noise=float(opt["adc_noise"]), libraries={"host.so": host, "loops.so": loops},
-                           board={"spec": spec, "prefix": art.prefix, "nx": law.nx, "nr": law.nr, "nz": law.nz,
-                                  "limits": limits, "monitor": law.certificate is not None}, **common)
+                           board={**robot, "spec": spec, "prefix": art.prefix, "nx": law.nx, "nr": law.nr,
+                                  "nz": law.nz}, **common)
     plant = st.plant
     if getattr(plant, "name", None) != "cart_table":
         raise ValueError(f"{st.name}: a campaign without a board runs the cart-table only (its CoM height drawn); "
@@ -527,12 +571,16 @@ def summarize(job: CampaignJob, results: list, opt: dict, *, wall_s: float, core
                       "passed": worst["passed"]},
         "failed_runs": [r["index"] for r in results if not r["passed"]][:50],
         "spreads": {"mass": float(job.spreads[0]), "com": float(job.spreads[1]), "inertia": float(job.spreads[2])},
-        "noise": job.noise, "noise_unit": "ADC counts (RMS)" if job.kind == "board" else "output unit (RMS)",
+        "noise": job.noise,
+        "noise_unit": {"board": "ADC counts (RMS)", "state": "rad, rad/s on the state (RMS)",
+                       "linear": "output unit (RMS)"}[job.kind],
         "stable_error": job.stable_error,
-        "loop": ("the measured loop in C: 12-bit ADC, velocity estimate, one sample of delay, PWM pins; scaled "
-                 "plant integrator" if job.kind == "board" else
-                 "the generated C step in a Python loop against the cart-table with its CoM height drawn, one "
-                 "sample of delay"),
+        "loop": {"board": "the measured loop in C: 12-bit ADC, velocity estimate, one sample of delay, PWM pins; "
+                          "scaled plant integrator",
+                 "state": ("the generated step on the plant state in C, one sample of delay, scaled plant integrator "
+                           f"(not the board's measured loop: {job.board.get('reason')})"),
+                 "linear": "the generated C step in a Python loop against the cart-table with its CoM height drawn, "
+                           "one sample of delay"}[job.kind],
         "wall_s": wall_s, "cores": cores,
         "runs_per_second_per_core": runs / wall_s / cores if wall_s > 0 else None,
     }
@@ -615,8 +663,8 @@ def stage(st, art, spec, *, short: bool, client=None, runs: int | None = None) -
                                              "rms_error", "final_max_error") if k in nominal}
     worst_index = m["worst_run"]["index"]
     checks, worst, replay_cert = [], None, None
-    if job.kind == "board":
-        replay = _replay_board(st, art, spec, job, opt, worst_index, results[worst_index])
+    if job.kind in ("board", "state"):
+        replay = _replay_robot(st, art, spec, job, opt, worst_index, results[worst_index])
         m["replay"] = replay["figures"]
         checks.append(Check("campaign: replay", replay["figures"]["pass"], replay["figures"]["text"]))
         worst = replay["trajectory"]
@@ -637,7 +685,33 @@ def stage(st, art, spec, *, short: bool, client=None, runs: int | None = None) -
     return Outcome(m, checks, results, worst)
 
 
-def _replay_board(st, art, spec, job: CampaignJob, opt: dict, index: int, reported: dict) -> dict:
+class DelayedNoisyController:
+    """The state loop's Python model: ``inner`` reads the state plus ``noise[k]``; its u is applied a sample
+    later (zero over the first period). ``verify.compiled_loop.state_loop(delayed=True)`` in Python."""
+
+    def __init__(self, inner, noise=None):
+        self.inner = inner
+        self.noise = None if noise is None else np.asarray(noise, float)
+        self.reset()
+
+    def reset(self):
+        self.inner.reset()
+        self.k = 0
+        self._pending = np.zeros(self.inner.nu)
+
+    @property
+    def z(self):
+        return self.inner.z
+
+    def step(self, x, r):
+        y = np.asarray(x, float) + (0.0 if self.noise is None else self.noise[self.k])
+        u, status = self.inner.step(y, r)
+        applied, self._pending = self._pending, np.asarray(u, float)
+        self.k += 1
+        return applied.copy(), status
+
+
+def _replay_robot(st, art, spec, job: CampaignJob, opt: dict, index: int, reported: dict) -> dict:
     """Run ``index`` again on the client: in C (as a worker) and in the Python loop; compare."""
     from dataclasses import replace
 
@@ -652,9 +726,17 @@ def _replay_board(st, art, spec, job: CampaignJob, opt: dict, index: int, report
     sim.link_factors = run_c["factors"]
     sc = replace(st.scenario, simulator=sim, duration=job.n_steps * job.period)
     law = st.law
-    hb = HostBoard(art.host_lib, art.prefix, spec, nx=law.nx, nr=law.nr, nz=law.nz)
-    traj = simulate(sc, FirmwareController(hb, noise=run_c["noise"]), n_steps=job.n_steps, loop="python")
-    k = min(len(traj.x), int(run_c["rc"] == 0 and job.n_steps + 1 or abs(run_c["rc"])))
+    if job.kind == "board":
+        hb = HostBoard(art.host_lib, art.prefix, spec, nx=law.nx, nr=law.nr, nz=law.nz)
+        ctrl = FirmwareController(hb, noise=run_c["noise"])
+    else:
+        from codegen.host import HostController
+
+        ctrl = DelayedNoisyController(HostController(art), run_c["noise"])
+    # a run that diverged is replayed up to its last finite state (the Python loop raises past it)
+    finite = job.n_steps if run_c["rc"] == 0 else max(0, abs(int(run_c["rc"])) - 1)
+    traj = simulate(replace(sc, duration=finite * job.period), ctrl, n_steps=finite, loop="python")
+    k = finite + 1
     scale = np.maximum(np.abs(run_c["x"][:k]).max(axis=0), 1.0)
     x_diff = float((np.abs(traj.x[:k] - run_c["x"][:k]) / scale).max())
     same_figures = _same(again, reported)
@@ -673,8 +755,12 @@ def _replay_board(st, art, spec, job: CampaignJob, opt: dict, index: int, report
         S = np.asarray(run_c["status"][:n], int)
         ran = np.flatnonzero((S & (STATUS_DRIVERS_OFF | STATUS_SENSOR_FAULT | STATUS_NONFINITE_INPUT
                                    | STATUS_Z_INVALID)) == 0)
-        m_np = np.array([float(law.numpy_certificate(run_c["x_board"][i], hb.reference(i), run_c["z"][i]))
-                         for i in ran])
+        if job.kind == "board":  # what the step saw: the estimator's x, the board's r(k), z before the step
+            seen = [(run_c["x_board"][i], hb.reference(i)) for i in ran]
+        else:  # the state and its noise as float32, r(k)
+            noisy = run_c["x"][:n] + (0.0 if run_c["noise"] is None else run_c["noise"][:n])
+            seen = [(noisy[i].astype(np.float32).astype(float), job.board["reference"][i]) for i in ran]
+        m_np = np.array([float(law.numpy_certificate(x, r, run_c["z"][i])) for i, (x, r) in zip(ran, seen)])
         m_c = np.asarray(run_c["margin"], float)[ran]
         rel = np.abs(m_c - m_np) / (1.0 + np.abs(m_np)) if ran.size else np.zeros(0)
         worst_rel = float(rel.max(initial=0.0)) if np.all(np.isfinite(rel)) else float("inf")

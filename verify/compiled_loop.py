@@ -66,29 +66,40 @@ static void cl_record_z(double *Z, long row, long nz, const void *state)
 }
 
 long cl_run(cl_step_t step, void *state, long n_steps, long nx, long nu, long nr, long nz,
-            double period, const double *x0, const double *F, const double *R, double *X, double *U,
-            unsigned *S, double *Z)
+            double period, const double *x0, const double *F, const double *R, const double *noise,
+            long delayed, cl_certificate_t certificate, double *X, double *U, unsigned *S, double *Z, double *M)
 {
     plant_work_t p;
     long k, i, rc = 0;
     int ok = plant_work_open(&p);
     float *xf = calloc((size_t)nx + 1, sizeof *xf), *rf = calloc((size_t)nr + 1, sizeof *rf);
-    float *uf = calloc((size_t)nu + 1, sizeof *uf);
+    float *uf = calloc((size_t)nu + 1, sizeof *uf), *zf = calloc((size_t)nz + 1, sizeof *zf);
     double *ud = calloc((size_t)nu + 1, sizeof *ud);
-    if (!ok || !xf || !rf || !uf || !ud) { rc = -(n_steps + 1); goto done; }
+    if (!ok || !xf || !rf || !uf || !zf || !ud) { rc = -(n_steps + 1); goto done; }
     memcpy(X, x0, (size_t)nx * sizeof *X);
     cl_record_z(Z, 0, nz, state);
     for (k = 0; k < n_steps && rc == 0; ++k) {
-        for (i = 0; i < nx; ++i) xf[i] = (float)X[k * nx + i];
+        /* what the step reads: the state, plus the reading's noise (campaigns) */
+        for (i = 0; i < nx; ++i) xf[i] = (float)(X[k * nx + i] + (noise ? noise[k * nx + i] : 0.0));
         for (i = 0; i < nr; ++i) rf[i] = (float)R[k * nr + i];
+        if (certificate) {
+            memcpy(zf, state, (size_t)nz * sizeof *zf); /* z before the step: the monitor's */
+            M[k] = (double)certificate(xf, nr ? rf : NULL, zf);
+        }
         S[k] = step(state, xf, nr ? rf : NULL, uf);
-        for (i = 0; i < nu; ++i) U[k * nu + i] = ud[i] = (double)uf[i];
+        /* delayed: u computed at k is applied over period k + 1 (zero over the first) */
+        for (i = 0; i < nu; ++i) {
+            if (!delayed) ud[i] = (double)uf[i];
+            U[k * nu + i] = ud[i];
+        }
         cl_record_z(Z, k + 1, nz, state);
         rc = cl_advance(&p, X, k, nx, period, ud, F);
+        if (delayed)
+            for (i = 0; i < nu; ++i) ud[i] = (double)uf[i];
     }
 done:
     plant_work_close(&p);
-    free(xf); free(rf); free(uf); free(ud);
+    free(xf); free(rf); free(uf); free(zf); free(ud);
     return rc;
 }
 
@@ -185,7 +196,7 @@ def bind(lib):
     L, P = ctypes.c_long, ctypes.c_void_p
     lib.cl_run.restype = lib.cl_run_board.restype = L
     lib.cl_run.argtypes = [P, P, L, L, L, L, L, ctypes.c_double,
-                           _D, _D, _D, _D, _D, ctypes.POINTER(ctypes.c_uint), _D]
+                           _D, _D, _D, _D, L, P, _D, _D, ctypes.POINTER(ctypes.c_uint), _D, _D]
     lib.cl_run_board.argtypes = [P, P, P, L, L, L, L, L, ctypes.c_double,
                                  _D, _D, _D, _D, _D, _D, ctypes.c_double, ctypes.c_double, ctypes.c_uint,
                                  _D, P, P,
@@ -277,11 +288,6 @@ def _run_board(scenario, controller, n: int) -> dict:
     return {"x": X, "y": X[:n].copy(), "r": R, "u": run["u"], "status": run["status"], "z": run["z"]}
 
 
-def _factors(sim: RobotSimulator):
-    """A pointer to the scaled plant's link factors (it keeps the array alive), or NULL for the nominal plant."""
-    return np.ascontiguousarray(sim.link_factors, dtype=float).ctypes.data_as(_D) if sim.scaled_links else None
-
-
 def raise_for(rc: int, period: float) -> None:
     """The loops' failure code as the Python loop's exception (0: nothing)."""
     if rc > 0:
@@ -289,6 +295,70 @@ def raise_for(rc: int, period: float) -> None:
                                  "the closed loop is unstable or the integrator step too large")
     if rc < 0:
         raise RuntimeError(f"the compiled plant integrator failed at sample {-rc - 1}")
+
+
+def state_loop(lib, controller, *, x0, R, n_steps: int, period: float, factors=None, noise=None,
+               delayed: bool = False, monitor: bool = False) -> dict:
+    """The generated step on the plant state (a :class:`codegen.host.HostController`) in C, from arrays only.
+
+    Parameters
+    ----------
+    lib : ctypes.CDLL
+        The loops' library (:func:`library_path`, :func:`bind`).
+    controller : codegen.host.HostController
+        Reset here; its state is the loop's.
+    x0 : (nx,) initial plant state; R : (n_steps, nr) the reference at each sample.
+    factors : (3 nq,) or None
+        The scaled plant's link factors (the library's integrator must take them), None: nominal.
+    noise : (n_steps, nx) or None
+        Added to the state the step reads (a campaign's reading noise), None: none.
+    delayed : bool
+        Apply u computed at sample k over period k + 1 (one sample of computation delay; zero
+        torque over the first period), instead of over period k.
+    monitor : bool
+        Also evaluate ``<p>_certificate`` on what each step read.
+
+    Returns
+    -------
+    dict
+        ``rc`` (see :func:`raise_for`), ``x`` (N+1, nx), ``u`` (N, nu: as applied), ``status``,
+        ``z`` (N+1, nz) and, with ``monitor``, ``margin`` (N,).
+    """
+    n = int(n_steps)
+    x0 = np.ascontiguousarray(x0, dtype=float)
+    nx, nu, nz, nr = x0.size, controller.nu, controller.nz, controller.nr
+    R = np.ascontiguousarray(R, dtype=float)
+    if R.shape != (n, nr):
+        raise ValueError(f"the reference gives {R.shape}, the controller takes ({n}, {nr})")
+    if nx != controller.nx:
+        raise ValueError(f"the controller takes {controller.nx} states, the plant has {nx}")
+    X, U, S, Z, M = (np.zeros((n + 1, nx)), np.zeros((n, nu)), np.zeros(n, dtype=np.uint32),
+                     np.zeros((n + 1, nz)), np.zeros(max(n, 1)))
+    keep = []
+
+    def ptr(a, shape):
+        if a is None:
+            return None
+        a = np.ascontiguousarray(a, dtype=float)
+        if a.shape != shape:
+            raise ValueError(f"expected an array of shape {shape}, got {a.shape}")
+        keep.append(a)
+        return a.ctypes.data_as(_D)
+
+    certificate = controller.certificate_entry() if monitor else None
+    if monitor and certificate is None:
+        raise ValueError(f"{controller.prefix}: the law has no certificate to monitor")
+    controller.reset()
+    step_fn, state = controller.c_entry()
+    rc = lib.cl_run(step_fn, state, n, nx, nu, nr, nz, period, x0.ctypes.data_as(_D),
+                    ptr(factors, (3 * (nx // 2),)), R.ctypes.data_as(_D),
+                    ptr(noise, (n, nx)), int(bool(delayed)), certificate, X.ctypes.data_as(_D),
+                    U.ctypes.data_as(_D), S.ctypes.data_as(ctypes.POINTER(ctypes.c_uint)), Z.ctypes.data_as(_D),
+                    M.ctypes.data_as(_D))
+    out = {"rc": int(rc), "x": X, "u": U, "status": S.astype(int), "z": Z}
+    if monitor:
+        out["margin"] = M[:n]
+    return out
 
 
 def run(scenario, controller, n_steps: int) -> dict:
@@ -309,24 +379,11 @@ def run(scenario, controller, n_steps: int) -> dict:
     n = int(n_steps)
     if not isinstance(controller, HostController):
         return _run_board(scenario, controller, n)
-    t = np.arange(n) * sim.period
-    R = scenario.references(t)
+    R = scenario.references(np.arange(n) * sim.period)
     if R.shape != (n, controller.nr):
         raise ValueError(f"the reference gives {R.shape[1]} values a sample, the controller takes {controller.nr}")
-    x0 = np.ascontiguousarray(scenario.x0, dtype=float)
-    nx, nu, nz = x0.size, controller.nu, controller.nz
-    if nx != controller.nx:
-        raise ValueError(f"the controller takes {controller.nx} states, the plant has {nx}")
-    X = np.zeros((n + 1, nx))
-    U = np.zeros((n, nu))
-    S = np.zeros(n, dtype=np.uint32)
-    Z = np.zeros((n + 1, nz))
-    R = np.ascontiguousarray(R)
-    controller.reset()
-    step_fn, state = controller.c_entry()
-    rc = _library(sim).cl_run(step_fn, state, n, nx, nu, controller.nr, nz, sim.period,
-                              x0.ctypes.data_as(_D), _factors(sim),
-                              R.ctypes.data_as(_D), X.ctypes.data_as(_D), U.ctypes.data_as(_D),
-                              S.ctypes.data_as(ctypes.POINTER(ctypes.c_uint)), Z.ctypes.data_as(_D))
-    raise_for(rc, sim.period)
-    return {"x": X, "y": X[:n].copy(), "r": R, "u": U, "status": S.astype(int), "z": Z}
+    run = state_loop(_library(sim), controller, x0=scenario.x0, R=R, n_steps=n, period=sim.period,
+                     factors=sim.link_factors if sim.scaled_links else None)
+    raise_for(run["rc"], sim.period)
+    X = run["x"]
+    return {"x": X, "y": X[:n].copy(), "r": R, "u": run["u"], "status": run["status"], "z": run["z"]}
