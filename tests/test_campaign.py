@@ -250,3 +250,29 @@ def test_state_loop_needs_its_reason_and_its_own_noise():
         campaign.validate({"stable_error": 0.1, "state_noise": 1e-3}, has_board=True, where="x")
     with pytest.raises(OptionError, match="no board"):
         campaign.validate({"stable_error": 0.1, "loop": "measured"}, has_board=False, where="x")
+
+
+@pytest.mark.parametrize("design, without_delay, with_delay", [
+    ("arm3_hinf_block", True, False),
+    ("biped6_hinf_block", True, False),
+    ("arm3_pdff_waypoints", True, True),
+])
+def test_what_the_design_files_say_of_their_failing_campaigns(tmp_path, design, without_delay, with_delay):
+    """The comments above these designs' [campaign] tables: on the model's own plant, the generated step on
+    the plant state passes or fails with and without one sample of delay, as they say."""
+    from verify import compiled_loop
+
+    path = f"designs/{design}.toml"
+    st = pipeline.prepare(path)
+    spec, _ = pipeline.board_of(st)
+    art = codegen.emit(st.law, tmp_path, prefix=st.cfg["codegen"]["prefix"], target=False, board=spec)
+    table = {k: v for k, v in st.cfg["campaign"].items() if k != "adc_noise"}
+    opt = campaign.validate({**table, "loop": "state", "loop_reason": "the test"}, has_board=True, where=path)
+    job = campaign.build_job(st, art, spec, opt, short=False)
+    passed = []
+    for delayed in (False, True):
+        run = compiled_loop.state_loop(campaign._loops(job), campaign._host_controller(job, art.digest), x0=job.x0,
+                                       R=job.board["reference"], n_steps=job.n_steps, period=job.period,
+                                       factors=np.ones(3 * st.plant.nq), delayed=delayed)
+        passed.append(campaign.run_figures(job, 0, {**run, "factors": np.ones(3), "noise": None})["passed"])
+    assert passed == [without_delay, with_delay]
