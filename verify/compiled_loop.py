@@ -205,6 +205,23 @@ def bind(lib):
     return lib
 
 
+class _Pointers:
+    """``ptr(a, shape)``: a double pointer to ``a`` checked against ``shape`` (None: NULL), the arrays kept
+    alive for as long as this object (the call's)."""
+
+    def __init__(self):
+        self._keep = []
+
+    def __call__(self, a, shape):
+        if a is None:
+            return None
+        a = np.ascontiguousarray(a, dtype=float)
+        if a.shape != shape:
+            raise ValueError(f"expected an array of shape {shape}, got {a.shape}")
+        self._keep.append(a)
+        return a.ctypes.data_as(_D)
+
+
 def board_loop(lib, board, *, x0, n_steps: int, period: float, factors=None, noise=None,
                monitor: bool = False) -> dict:
     """The measured loop of ``board`` (a :class:`codegen.board.HostBoard`) in C, from arrays only.
@@ -243,16 +260,7 @@ def board_loop(lib, board, *, x0, n_steps: int, period: float, factors=None, noi
                      np.zeros(max(n, 1)))
     per_joint = [np.ascontiguousarray(v, dtype=float) for v in
                  (spec.counts_at_min, spec.q_at_min, spec.rad_per_count, spec.actuator_constant)]
-    keep = []  # arrays whose pointers the call holds
-
-    def ptr(a, shape):
-        if a is None:
-            return None
-        a = np.ascontiguousarray(a, dtype=float)
-        if a.shape != shape:
-            raise ValueError(f"expected an array of shape {shape}, got {a.shape}")
-        keep.append(a)
-        return a.ctypes.data_as(_D)
+    ptr = _Pointers()
 
     reference, certificate = board.monitor_entry() if monitor else (None, None)
     if monitor and certificate is None:
@@ -334,16 +342,7 @@ def state_loop(lib, controller, *, x0, R, n_steps: int, period: float, factors=N
         raise ValueError(f"the controller takes {controller.nx} states, the plant has {nx}")
     X, U, S, Z, M = (np.zeros((n + 1, nx)), np.zeros((n, nu)), np.zeros(n, dtype=np.uint32),
                      np.zeros((n + 1, nz)), np.zeros(max(n, 1)))
-    keep = []
-
-    def ptr(a, shape):
-        if a is None:
-            return None
-        a = np.ascontiguousarray(a, dtype=float)
-        if a.shape != shape:
-            raise ValueError(f"expected an array of shape {shape}, got {a.shape}")
-        keep.append(a)
-        return a.ctypes.data_as(_D)
+    ptr = _Pointers()
 
     certificate = controller.certificate_entry() if monitor else None
     if monitor and certificate is None:
