@@ -49,11 +49,13 @@ synth: setup
 fil: setup
 	$(PY) -m verify.firmware_loop $(DESIGNS)
 
-# every design's full robustness campaign (verify.campaign: [campaign] runs, ~1375 drawn plants each) on a
-# local Dask cluster of this machine's cores, or SCHEDULER=tcp://host:8786; reports in build/campaigns/
+# every design's full robustness campaign (verify.campaign: [campaign] runs, 1375 drawn plants each) on a
+# local Dask cluster of this machine's cores, or SCHEDULER=tcp://host:8786; reports in build/campaigns/;
+# RUNS=64 for a quick look (the report then says the statement needs more runs)
 SCHEDULER ?=
+RUNS ?=
 campaign: setup
-	$(PY) -m verify.campaign $(if $(SCHEDULER),--scheduler $(SCHEDULER)) $(DESIGNS)
+	$(PY) -m verify.campaign $(if $(SCHEDULER),--scheduler $(SCHEDULER)) $(if $(RUNS),--runs $(RUNS)) $(DESIGNS)
 
 # regenerate the golden figures (designs/golden/*.json) from fresh builds,
 # full length and the end-to-end test's window; review the diff
