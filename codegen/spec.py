@@ -21,7 +21,7 @@ from .cfloat import FLT_MAX, c_float
 
 __all__ = ["LawSpec", "check_prefix", "law_spec", "PREFIX_RULE", "STATUS_FLAGS",
            "BOARD_STATUS_BITS", "FAULT_REINIT_STEPS", "certificate_manifest", "Z_REJECT_WIDTHS", "z_reject_bounds",
-           "wrapper_context", "wrapper_manifest"]
+           "wrapper_context", "wrapper_manifest", "range_key", "range_test"]
 
 #: Status flags of ``<prefix>_step`` (bitwise OR): (name, value, meaning).
 #: The one definition: rendered into ``<prefix>_controller.h`` and the
@@ -304,6 +304,67 @@ def z_reject_bounds(spec):
     return rlo, rhi
 
 
+def _bits(v):
+    return int(np.frombuffer(np.float32(v).tobytes(), dtype="<u4")[0])
+
+
+def range_key(v):
+    """The order-preserving integer key of the float32 ``v`` that the wrapper's range tests use.
+
+    ``key(bits) = bits ^ (0x7FFFFFFF if the sign bit is set else 0)``, read
+    as a signed 32-bit integer (returned here as its uint32 pattern): for
+    any two floats that are not NaN, ``a < b`` exactly when ``key(a) <
+    key(b)``, except that -0 (key -1) sorts just below +0 (key 0); NaNs sort
+    beyond +-Inf. The C side is ``<prefix>_key`` in the controller.
+    """
+    b = _bits(v)
+    return b ^ 0x7FFFFFFF if b & 0x80000000 else b
+
+
+def range_test(lo, hi, table, var):
+    """C test lines and table words that say whether every ``var(i)`` is inside ``[lo[i], hi[i]]``.
+
+    Exactly the float comparisons ``lo <= v && v <= hi`` (NaN outside), done
+    on the bit patterns with no FPU compare (each VCMP needs a VMRS and an IT
+    block on the M4: ~5 cycles a comparison): a symmetric range ``[-m, m]``
+    is ``|bits| <= bits(m)`` (``outside_neg |= bits(m) - (bits & 0x7FFFFFFF)``,
+    whose bit 31 is set when v is outside, both operands below 2^31); any
+    other is the unsigned test ``key(v) - key(lo) <= key(hi) - key(lo)`` on
+    :func:`range_key` keys, with ``lo = 0`` taken as -0 and ``hi = 0`` as +0
+    so that both zeros are inside, as they compare.
+
+    Parameters
+    ----------
+    lo, hi : sequence of float
+        float32 bounds, finite, ``lo <= hi``.
+    table : str
+        C name of the uint32 table the words go to.
+    var : callable
+        ``i -> C expression`` of the float32 bits (uint32_t) of element i.
+
+    Returns
+    -------
+    (list of str, list of int)
+        C statements that OR into ``outside`` (0/1) and ``outside_neg``
+        (bit 31), both uint32_t declared by the caller, and the table words.
+    """
+    lines, words = [], []
+    for i, (a, b) in enumerate(zip(lo, hi)):
+        a32, b32 = np.float32(a), np.float32(b)
+        if not (np.isfinite(a32) and np.isfinite(b32) and a32 <= b32):
+            raise ValueError(f"range_test: bounds [{a!r}, {b!r}] are not finite float32 with lo <= hi")
+        if a32 == -b32:
+            lines.append(f"outside_neg |= {table}[{len(words)}] - ({var(i)} & 0x7FFFFFFFu);")
+            words.append(_bits(abs(b32)))
+        else:
+            klo = range_key(np.float32(-0.0) if a32 == 0 else a32)
+            khi = range_key(np.float32(0.0) if b32 == 0 else b32)
+            lines.append(f"outside |= (uint32_t)(({{key}}({var(i)}) - {table}[{len(words)}]) "
+                         f"> {table}[{len(words) + 1}]);")
+            words += [klo, (khi - klo) & 0xFFFFFFFF]
+    return lines, words
+
+
 def wrapper_context(spec):
     """Template values of the wrapper's hardening (``controller.{h,c}.j2``).
 
@@ -313,12 +374,24 @@ def wrapper_context(spec):
         ``z_min``, ``z_max``, ``z_reject_lo``, ``z_reject_hi`` (C float
         literals, one per z entry, or one unused 0 when nz = 0),
         ``z_reject_widths``, ``z_range_lines`` (header comment lines),
+        ``z_entry_tests``, ``z_next_tests``, ``u_range_tests`` (C lines of
+        :func:`range_test` on ``z``, ``z_next``, ``u_raw``) with their tables
+        ``z_range_words``, ``u_range_words``,
         ``status_flags`` ((NAME, value, meaning) rows), ``board_status_bits``,
         ``fault_reinit_steps``, ``has_certificate``, ``certificate_what`` and
         ``arg_z`` (the certificate monitor's z parameter).
     """
     zero = [c_float(0.0)]
+    p = spec.prefix
     rlo, rhi = z_reject_bounds(spec)
+
+    def tests(lo, hi, table, arr):
+        lines, words = range_test(lo, hi, table, lambda i: f"{p}_bits({arr}[{i}])")
+        return [line.replace("{key}", f"{p}_key") for line in lines], words
+
+    z_entry, z_words = tests(spec.z_min, spec.z_max, f"{p}_z_range", "z")
+    z_next, _ = tests(spec.z_min, spec.z_max, f"{p}_z_range", "z_next")
+    u_tests, u_words = tests(spec.u_min, spec.u_max, f"{p}_u_range", "u_raw")
     lines = [f"  [{i}] {name}: [{c_float(lo)[:-1]}, {c_float(hi)[:-1]}]"
              for i, (name, lo, hi) in enumerate(zip(spec.z_names, spec.z_min, spec.z_max))]
     return dict(
@@ -327,6 +400,10 @@ def wrapper_context(spec):
         z_reject_lo=[c_float(v) for v in rlo] or zero,
         z_reject_hi=[c_float(v) for v in rhi] or zero,
         z_reject_widths=f"{Z_REJECT_WIDTHS:g}",
+        z_entry_tests=z_entry, z_next_tests=z_next, u_range_tests=u_tests,
+        uses_range_key=any(f"{p}_key(" in line for line in z_entry + u_tests),
+        z_range_words=[f"0x{w:08X}u" for w in z_words] or ["0u"],
+        u_range_words=[f"0x{w:08X}u" for w in u_words],
         z_range_lines=[_comment_safe(line) for line in lines] or ["  (no internal state)"],
         status_flags=STATUS_FLAGS, board_status_bits=BOARD_STATUS_BITS,
         fault_reinit_steps=FAULT_REINIT_STEPS,
