@@ -19,20 +19,24 @@ Everything is computed from the built image (``out_dir/firmware``):
   there).
 * **cycles per step** -- the loop step (``<prefix>_loop_step``, the body of
   the SysTick interrupt) runs in unicorn with the TM4C1294 System Control
-  block and ADC0 modelled (:class:`codegen.emulator.Tm4c1294`); per step it counts
-  instructions ``N`` and taken branches ``B`` (fetch discontinuities;
-  unicorn's code hook skips the condition-failed instructions of IT
-  blocks, so ``N`` is a close lower bound, covered by CPI_HIGH).
-  Cost model at 120 MHz with the flash behind 5 wait states and the
-  prefetch buffer (no emulator here is cycle-accurate; TOOLCHAIN-FACTS.md):
+  block and ADC0 modelled (:class:`codegen.emulator.Tm4c1294`) on the
+  given samples; each executed instruction is priced by the one cycle
+  model of :mod:`codegen.cycles` (the Cortex-M4 TRM's per-instruction
+  costs, the 5 flash wait states at 120 MHz behind the prefetch buffers,
+  data reads from flash waiting every time; ``make bench`` uses the same
+  model), the worst sample counts (:func:`step_counts`,
+  :func:`step_cycles`). ``cycles_per_step`` adds the exception entry/exit
+  with lazy FP stacking and, with a board, the ADC conversions the step
+  waits for; ``cycles_per_step_low`` is the model at 0 wait states with
+  the plain entry/exit; ``load_pct`` is the share of the period.
+
+  :func:`cycles` is the coarser bound of the emulator's instruction clock
+  (firmware in the loop paces SysTick with it, in a C hook):
 
       cycles_low  = N * CPI_LOW  + B * BRANCH_LOW            (prefetch hides every wait state)
       cycles_high = N * CPI_HIGH + B * (BRANCH_HIGH + WS)    (every taken branch misses the buffer)
 
-  plus the exception entry/exit and, with a board, the ADC conversions
-  the step waits for. ``cycles_per_step`` is ``cycles_high`` (the budget is
-  checked against the conservative end); ``load_pct`` is its share of the
-  period.
+  with ``N`` instructions and ``B`` taken branches.
 
 :func:`compute` returns the budget dict, :func:`misses` lists what exceeds
 its limit and by how much, :func:`require` raises :class:`BudgetError`.
@@ -52,7 +56,7 @@ from .errors import CodegenError
 
 __all__ = ["BudgetError", "EXCEPTION_FRAME_BYTES", "LOAD_LIMIT_PCT", "CPI_LOW", "CPI_HIGH",
            "BRANCH_LOW", "BRANCH_HIGH", "EXCEPTION_CYCLES_LOW", "EXCEPTION_CYCLES_HIGH",
-           "Tm4c1294", "stack_usage", "memory", "step_counts", "cycles", "compute",
+           "Tm4c1294", "stack_usage", "memory", "step_counts", "step_cycles", "cycles", "compute",
            "misses", "require", "boot_clock"]
 
 TARGET_OBJDUMP = "arm-none-eabi-objdump"
@@ -367,7 +371,7 @@ def boot_clock(elf):
 # ----------------------------------------------------------------- cycles
 
 def step_counts(out_dir, prefix, samples):
-    """Instructions and taken branches of the worst loop step.
+    """Instructions, taken branches and model cycles (:mod:`codegen.cycles`) of the worst loop step.
 
     With a board layer (the image has ``<prefix>_fw_step``) each sample is
     a vector of raw ADC counts, one per joint, fed through the modelled
@@ -384,10 +388,15 @@ def step_counts(out_dir, prefix, samples):
     Returns
     -------
     dict
-        ``instructions`` and ``branches`` of the worst sample (by the high
-        cycle estimate), ``samples``.
+        Of the worst sample by :class:`codegen.cycles.CycleModel`:
+        ``instructions``, ``branches`` (taken, from the emulator's clock),
+        ``cycles`` (with the flash wait states) and ``cycles_0ws``; and
+        ``samples``.
     """
-    emu = Tm4c1294(os.path.join(out_dir, "firmware", f"{prefix}.elf"))
+    from .cycles import CycleModel
+
+    elf = os.path.join(out_dir, "firmware", f"{prefix}.elf")
+    emu = Tm4c1294(elf)
     boot = emu.boot()
     if not boot["loop_started"]:
         raise BudgetError(f"{prefix}.elf: the loop did not start in emulation "
@@ -395,41 +404,43 @@ def step_counts(out_dir, prefix, samples):
     samples = list(samples)
     if not samples:
         raise ValueError("step_counts needs at least one sample")
+    # the emulator's unicorn instance (codegen.emulator keeps it private; same package)
+    model = CycleModel(emu._mu, elf)
+
+    def run(name, *args):
+        _, n, b = emu.call(name, *args)
+        c = model.take()
+        return np.array([n, b, c.get("cycles", 0), c.get("cycles_0ws", 0)], dtype=np.int64)
+
     loop = f"{prefix}_loop_step"
     worst = None
     if f"{prefix}_fw_step" in emu.symbols:
         for counts in samples:
             emu.adc_counts = [int(c) for c in counts]
-            _, n, b = emu.call(loop)
-            worst = _worse(worst, (n, b))
+            worst = _worse(worst, run(loop))
     else:
         step = f"{prefix}_step"
         state, x, r, u = (emu.symbols[f"{prefix}_{k}"][0] for k in ("state", "x", "r", "u"))
-        _, n_loop, b_loop = emu.call(loop)
-        _, n0, b0 = emu.call(step, state, x, r, u)
+        overhead = run(loop) - run(step, state, x, r, u)
         for xs, rs in samples:
             if len(xs):
                 emu.write_floats(f"{prefix}_x", xs)
             if len(rs):
                 emu.write_floats(f"{prefix}_r", rs)
-            _, n, b = emu.call(step, state, x, r, u)
-            worst = _worse(worst, (n_loop - n0 + n, max(b_loop - b0, 0) + b))
-    return dict(instructions=int(worst[0]), branches=int(worst[1]), samples=len(samples))
-
-
-def _high_cost(counts):
-    return counts[0] * CPI_HIGH + counts[1] * BRANCH_HIGH
+            worst = _worse(worst, np.maximum(run(step, state, x, r, u) + overhead, 0))
+    return dict(instructions=int(worst[0]), branches=int(worst[1]), cycles=int(worst[2]),
+                cycles_0ws=int(worst[3]), samples=len(samples))
 
 
 def _worse(a, b):
-    """The costlier of two (instructions, branches) by the high estimate."""
-    if a is None or _high_cost(b) > _high_cost(a):
+    """The costlier of two (instructions, branches, cycles, cycles_0ws) by the model's cycles."""
+    if a is None or b[2] > a[2]:
         return b
     return a
 
 
 def cycles(instructions, branches, *, adc_channels=0, cpu_hz=render.CPU_HZ):
-    """Cycle estimate of one step (see the module docstring).
+    """The emulator's instruction-clock bound of a step of ``instructions`` and ``branches`` (module docstring).
 
     Returns
     -------
@@ -448,6 +459,38 @@ def cycles(instructions, branches, *, adc_channels=0, cpu_hz=render.CPU_HZ):
                        f"({EXCEPTION_CYCLES_LOW}..{EXCEPTION_CYCLES_HIGH}) + ADC "
                        f"conversions ({adc_channels} x {render.ADC_SAMPLE_S * 1e6:g} us); "
                        f"N instructions, B taken branches (unicorn)"))
+
+
+def step_cycles(counts, *, adc_channels=0, cpu_hz=render.CPU_HZ):
+    """Cycles of one loop step by the one model (:mod:`codegen.cycles`), as the budget states them.
+
+    Parameters
+    ----------
+    counts : dict
+        :func:`step_counts`' result (``cycles``, ``cycles_0ws``).
+    adc_channels : int
+        Conversions the step waits for (0 without a board).
+
+    Returns
+    -------
+    dict
+        ``cycles_high``: the model's cycles with the flash wait states, plus
+        the exception entry and return with lazy FP stacking
+        (EXCEPTION_CYCLES_HIGH) and the ADC conversions; ``cycles_low``: the
+        model at 0 wait states with the plain entry and return
+        (EXCEPTION_CYCLES_LOW); ``adc_wait_cycles``, ``flash_wait_states``,
+        ``model`` (the statement).
+    """
+    ws = render.clock_plan(cpu_hz)["flash_wait_states"]
+    adc = round(adc_channels * render.ADC_SAMPLE_S * cpu_hz)
+    high = counts["cycles"] + EXCEPTION_CYCLES_HIGH + adc
+    low = counts["cycles_0ws"] + EXCEPTION_CYCLES_LOW + adc
+    return dict(cycles_low=int(low), cycles_high=int(high), adc_wait_cycles=adc, flash_wait_states=ws,
+                model=(f"codegen.cycles (per-instruction costs of the Cortex-M4 TRM, {ws} flash wait "
+                       f"states behind the prefetch buffers at {cpu_hz / 1e6:g} MHz; the one model of "
+                       f"make bench) on the worst sample, + exception entry/exit "
+                       f"({EXCEPTION_CYCLES_LOW}..{EXCEPTION_CYCLES_HIGH}) + ADC conversions "
+                       f"({adc_channels} x {render.ADC_SAMPLE_S * 1e6:g} us); low: 0 wait states"))
 
 
 # ----------------------------------------------------------------- budget
@@ -482,7 +525,7 @@ def compute(out_dir, prefix, *, samples):
     mem = memory(out_dir, prefix, stack["stack_bytes"])
     counts = step_counts(out_dir, prefix, samples)
     nq_adc = _adc_channels(out_dir, prefix)
-    cyc = cycles(counts["instructions"], counts["branches"], adc_channels=nq_adc)
+    cyc = step_cycles(counts, adc_channels=nq_adc)
     limits = dict(stack_bytes=render.STACK_BYTES,
                   flash_bytes=_FLASH[1], sram_bytes=_SRAM[1], load_pct=LOAD_LIMIT_PCT,
                   cycles_per_step=int(period_cycles * LOAD_LIMIT_PCT / 100.0))

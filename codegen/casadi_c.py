@@ -661,7 +661,18 @@ def _body(low, name, konst, results):
     stores = {}
     for (k, e), node in sorted(low.outputs.items()):
         stores.setdefault(node, []).append((k, e))
-    for i in _schedule(low):
+    order = _schedule(low)
+    # The angles (and what they need) first, then every sincos in one block
+    # that reads the sincos constants once (fastmath: <name>_sincos_k): with
+    # several angles gcc otherwise reloads the 12 constants for each one.
+    block_after = None
+    if angles:
+        need = set(_live(g, angles))
+        first = [i for i in order if i in need]
+        order = first + [i for i in order if i not in need]
+        block_after = first[-1]
+        helpers.add("sincos")
+    for i in order:
         op, args, value = g.nodes[i]
         a = [ref(j) for j in args]
         if op == "const" or op in ("sin_of", "cos_of"):
@@ -708,10 +719,12 @@ def _body(low, name, konst, results):
         lines.append(f"    const float v{i} = {expr};")
         for k, e in stores.pop(i, ()):      # an output is stored as soon as it is known:
             lines.append(f"    {results[k]}[{e}] = v{i};")   # it need not stay in a register
-        if i in angles:
-            helpers.add("sincos")
-            lines.append(f"    float s{i}, c{i};")
-            lines.append(f"    {name}_sincos(v{i}, &s{i}, &c{i});")
+        if i == block_after:
+            kc = ", ".join(konst(v) for v in fastmath.SINCOS_CONSTANTS)
+            lines.append(f"    const float sincos_k[{len(fastmath.SINCOS_CONSTANTS)}] = {{ {kc} }};")
+            for a in low.angles:
+                lines.append(f"    float s{a}, c{a};")
+                lines.append(f"    {name}_sincos_k(v{a}, &s{a}, &c{a}, sincos_k);")
     for node, slots in sorted(stores.items()):   # outputs that are constants or a sin/cos
         for k, e in slots:
             lines.append(f"    {results[k]}[{e}] = {ref(node)};")

@@ -139,37 +139,47 @@ RCBRT_MAGIC = 0x54A2FA8C
 RCBRT_NEWTON_STEPS = 3
 
 
+#: the constants of one sincos, in the order of ``<fn>_k``'s ``kc`` array
+SINCOS_CONSTANTS = (2.0 / math.pi, SHIFTER) + PIO2_PARTS + SIN_COEFFS + COS_COEFFS
+
+
 def _sincos_c(fn, k):
-    c1, c2, c3, c4 = (k(v) for v in PIO2_PARTS)
-    s0, s1, s2 = (k(v) for v in SIN_COEFFS)
-    k0, k1, k2 = (k(v) for v in COS_COEFFS)
-    two_over_pi, shifter = k(2.0 / math.pi), k(SHIFTER)
+    kc = ", ".join(k(v) for v in SINCOS_CONSTANTS)
     return f"""\
 /* sin and cos of x together, fixed cost (no branch, no table, no libm).
  * k = nearest integer to x 2/pi, read from the low mantissa bits of
  * x 2/pi + 1.5 2^23 (exact for |x 2/pi| < 2^22); r = x - k pi/2 by a
  * four-part Cody-Waite split of pi/2; Cephes minimax polynomials on
  * [-pi/4, pi/4]; quadrant by selects. Max error {SINCOS_MAX_ULP:g} ulp for
- * |x| <= {SINCOS_DOMAIN:g} rad (codegen/fastmath.py). */
-static inline void {fn}(float x, float *s, float *c)
+ * |x| <= {SINCOS_DOMAIN:g} rad (codegen/fastmath.py). kc: the {len(SINCOS_CONSTANTS)} constants
+ * (2/pi, 1.5 2^23, the parts of pi/2, the sin and the cos coefficients),
+ * passed in so that a step with several angles reads them once. */
+static inline void {fn}_k(float x, float *s, float *c, const float *kc)
 {{
-    const float shifter = {shifter}; /* 1.5 2^23: its ulp is 1 */
-    const float kb = x * {two_over_pi} + shifter;
+    const float shifter = kc[1]; /* 1.5 2^23: its ulp is 1 */
+    const float kb = x * kc[0] + shifter;
     const float k = kb - shifter;
     uint32_t q;
     float r, z, sr, cr, s1, c1;
     memcpy(&q, &kb, sizeof q);
-    r = x - k * {c1};
-    r = r - k * {c2};
-    r = r - k * {c3};
-    r = r - k * {c4};
+    r = x - k * kc[2];
+    r = r - k * kc[3];
+    r = r - k * kc[4];
+    r = r - k * kc[5];
     z = r * r;
-    sr = ((({s2} * z + {s1}) * z + {s0}) * z) * r + r;
-    cr = ((({k2} * z + {k1}) * z + {k0}) * z) * z - {k(0.5)} * z + {k(1.0)};
+    sr = (((kc[8] * z + kc[7]) * z + kc[6]) * z) * r + r;
+    cr = (((kc[11] * z + kc[10]) * z + kc[9]) * z) * z - {k(0.5)} * z + {k(1.0)};
     s1 = (q & 1u) ? cr : sr;
     c1 = (q & 1u) ? -sr : cr;
     *s = (q & 2u) ? -s1 : s1;
     *c = (q & 2u) ? -c1 : c1;
+}}
+
+/* {fn}_k with its constants */
+static inline void {fn}(float x, float *s, float *c)
+{{
+    const float kc[{len(SINCOS_CONSTANTS)}] = {{ {kc} }};
+    {fn}_k(x, s, c, kc);
 }}
 """
 

@@ -109,6 +109,11 @@ class PilController:
         self.reset()
 
     @property
+    def emulator(self):
+        """The ``unicorn.Uc`` that runs the image (e.g. for :class:`codegen.cycles.CycleModel`)."""
+        return self._mu
+
+    @property
     def count_instructions(self) -> bool:
         return self._hook is not None
 
