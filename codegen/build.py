@@ -46,7 +46,7 @@ HOST_FLAGS = ("-O2", "-fPIC")
 #: -fstack-usage writes <object>.su beside each object (the frame of every
 #: function), read by codegen.budget for the worst-case stack depth.
 TARGET_FLAGS = ("-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16",
-                "-mfloat-abi=hard", "-O2", "-ffunction-sections",
+                "-mfloat-abi=hard", "-O2", "-mslow-flash-data", "-ffunction-sections",
                 "-fdata-sections", "-fstack-usage")
 TARGET_LDFLAGS = ("-nostartfiles", "--specs=nano.specs", "-Wl,--gc-sections")
 

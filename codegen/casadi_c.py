@@ -121,18 +121,24 @@ _NUMPY = {"add": np.add, "sub": np.subtract, "mul": np.multiply, "div": np.divid
           "sign": np.sign, "copy": lambda a: a}
 
 
-def law_function(spec):
+def law_function(spec, *, with_margin=True):
     """Return the step as a dense SX ``casadi.Function`` named ``<prefix>_law``.
 
     Parameters
     ----------
     spec : codegen.spec.LawSpec
+    with_margin : bool
+        For a law with a certificate, also output its margin at (x, r, z)
+        (the wrapper's certificate monitor): one function, so the printer
+        shares what the margin and the step have in common (the errors
+        x - r, the inputs read once) and the wrapper makes one call.
 
     Returns
     -------
     casadi.Function
-        ``(x[nx], r[nr], z[nz]) -> (u[nu], z_next[nz])``. An MX step is
-        expanded to SX first (straight-line code, no work vectors).
+        ``(x[nx], r[nr], z[nz]) -> (u[nu], z_next[nz])``, plus ``margin[1]``
+        with a certificate and ``with_margin``. An MX step is expanded to SX
+        first (straight-line code, no work vectors).
     """
     f = spec.step
     if not f.is_a("SXFunction"):
@@ -143,6 +149,11 @@ def law_function(spec):
     u, z_next = f(x, r, z)
     u = ca.densify(ca.reshape(u, spec.nu, 1))
     z_next = ca.densify(ca.reshape(z_next, spec.nz, 1))
+    if with_margin and spec.certificate is not None:
+        cert = certificate_function(spec)
+        margin = cert(x, r, z)
+        return ca.Function(f"{spec.prefix}_law", [x, r, z], [u, z_next, margin],
+                           ["x", "r", "z"], ["u", "z_next", "margin"])
     return ca.Function(f"{spec.prefix}_law", [x, r, z], [u, z_next],
                        ["x", "r", "z"], ["u", "z_next"])
 
@@ -737,7 +748,8 @@ def _banner(fn, low):
     shown = ", ".join(f"{k} {v}" for k, v in counts.items())
     raw = ", ".join(f"{k} {v}" for k, v in sx.items())
     return [
-        f"/* {fn.name()}: the control law's {'step' if fn.n_out() == 2 else 'certificate margin'}, float32 C.",
+        f"/* {fn.name()}: the control law's "
+        f"{ {1: 'certificate margin', 2: 'step'}.get(fn.n_out(), 'step and its certificate margin')}, float32 C.",
         " *",
         f" * Written by {GENERATOR} (the toolchain's printer of CasADi SX",
         " * algorithms; see codegen/casadi_c.py) from its SX function.",
