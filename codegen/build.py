@@ -45,6 +45,11 @@ CASADI_FILE_FLAGS = ("-Wno-unused-parameter",)
 HOST_FLAGS = ("-O2", "-fPIC")
 #: -fstack-usage writes <object>.su beside each object (the frame of every
 #: function), read by codegen.budget for the worst-case stack depth.
+#: -mslow-flash-data: constants by MOVW/MOVT instead of literal-pool loads,
+#: which on the TM4C129 wait 5 cycles each (a data read from flash;
+#: codegen.cycles); measured with make bench: 2059 -> 1975 cycles per step on
+#: biped6_blf, one sincos 71 -> 66. Code generation only, no change of
+#: arithmetic.
 TARGET_FLAGS = ("-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16",
                 "-mfloat-abi=hard", "-O2", "-mslow-flash-data", "-ffunction-sections",
                 "-fdata-sections", "-fstack-usage")

@@ -27,7 +27,8 @@ post-processor cannot see:
   are one node), constants folded, ``x / c`` as ``x * (1/c)``, ``a - (a - b)``
   as ``b``, negations folded into the neighbouring add or multiply;
 - ``sin``/``cos``/``tan`` of one angle from one call of our fixed-cost
-  ``sincos`` (:mod:`codegen.fastmath`), and an angle ``a +- b`` whose two
+  ``sincos`` (:mod:`codegen.fastmath`), all calls in one block after the
+  angles, reading the sincos constants once; an angle ``a +- b`` whose two
   parts have their sincos anyway from the sum formulas (4 multiplies and
   2 adds instead of a second sincos): a 3-joint chain needs one sincos per
   joint, not per link;
@@ -49,6 +50,13 @@ post-processor cannot see:
 
 The printed body is straight-line code: no loop, no call (the helpers are
 inlined), selects as IT blocks, no work vector (``SZ_W = SZ_IW = 0``).
+For a law with a certificate the printed ``<prefix>_law`` also outputs the
+certificate's margin (:func:`law_function`, ``with_margin``): the wrapper's
+monitor then costs what the margin does not share with the step, and no
+second call (the standalone ``<prefix>_cert`` stays for
+``<prefix>_certificate``; both print the same SX expression and agree to
+float32 rounding, bit for bit unless the fused graph takes a sincos from the
+sum formulas that the margin alone computes directly).
 """
 
 import hashlib
@@ -673,16 +681,38 @@ def _body(low, name, konst, results):
     for (k, e), node in sorted(low.outputs.items()):
         stores.setdefault(node, []).append((k, e))
     order = _schedule(low)
-    # The angles (and what they need) first, then every sincos in one block
-    # that reads the sincos constants once (fastmath: <name>_sincos_k): with
-    # several angles gcc otherwise reloads the 12 constants for each one.
-    block_after = None
+    # The angles (and what they need) first, then their sincos calls in one
+    # block that reads the sincos constants once (fastmath: <name>_sincos_k):
+    # with several angles gcc otherwise reloads the 12 constants for each one.
+    # An angle computed from another's sincos (acos of a law of cosines) waits
+    # for the block before it: blocks by dependency level.
+    blocks = {}                    # node printed just before a block (-1: before all) -> its angles
     if angles:
-        need = set(_live(g, angles))
-        first = [i for i in order if i in need]
-        order = first + [i for i in order if i not in need]
-        block_after = first[-1]
         helpers.add("sincos")
+        placed, head, remaining, key = set(), [], list(low.angles), -1
+        while remaining:
+            level = [a for a in remaining
+                     if not any(g.op(j) in ("sin_of", "cos_of") and g.args(j)[0] in remaining
+                                for j in _live(g, [a]))]
+            need = set(_live(g, level)) - placed
+            first = [i for i in order if i in need]
+            head += first
+            placed |= need
+            printed = [i for i in first if g.op(i) not in ("const", "sin_of", "cos_of")]
+            key = printed[-1] if printed else key
+            blocks.setdefault(key, []).extend(level)
+            remaining = [a for a in remaining if a not in level]
+        order = head + [i for i in order if i not in placed]
+
+    def sincos_block(level):
+        kc = ", ".join(konst(v) for v in fastmath.SINCOS_CONSTANTS)
+        out = [f"    const float sincos_k{level[0]}[{len(fastmath.SINCOS_CONSTANTS)}] = {{ {kc} }};"]
+        for a in level:
+            out.append(f"    float s{a}, c{a};")
+            out.append(f"    {name}_sincos_k({ref(a)}, &s{a}, &c{a}, sincos_k{level[0]});")
+        return out
+
+    lines += sincos_block(blocks[-1]) if -1 in blocks else []
     for i in order:
         op, args, value = g.nodes[i]
         a = [ref(j) for j in args]
@@ -730,12 +760,8 @@ def _body(low, name, konst, results):
         lines.append(f"    const float v{i} = {expr};")
         for k, e in stores.pop(i, ()):      # an output is stored as soon as it is known:
             lines.append(f"    {results[k]}[{e}] = v{i};")   # it need not stay in a register
-        if i == block_after:
-            kc = ", ".join(konst(v) for v in fastmath.SINCOS_CONSTANTS)
-            lines.append(f"    const float sincos_k[{len(fastmath.SINCOS_CONSTANTS)}] = {{ {kc} }};")
-            for a in low.angles:
-                lines.append(f"    float s{a}, c{a};")
-                lines.append(f"    {name}_sincos_k(v{a}, &s{a}, &c{a}, sincos_k);")
+        if i in blocks and i != -1:
+            lines += sincos_block(blocks[i])
     for node, slots in sorted(stores.items()):   # outputs that are constants or a sin/cos
         for k, e in slots:
             lines.append(f"    {results[k]}[{e}] = {ref(node)};")

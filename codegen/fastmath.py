@@ -23,8 +23,12 @@ to within a few cycles.
     Moshier, Cephes Math Library 2.2), degree 7 for sin, 8 for cos, in
     Horner form. The quadrant is applied by selects (``k & 1`` swaps sin
     and cos and negates the new cos, ``k & 2`` negates both). Cost: 58
-    instructions, 12 of them constant loads; 76 cycles for one angle in a
-    law on the TM4C129 model of verify/bench.py (``make bench`` measures it).
+    instructions, 12 of them constant loads, 28 FPU operations; 66 cycles
+    for one angle in a law on the model of codegen/cycles.py (``make
+    bench`` measures it). The constants are a parameter (``<fn>_k``): a law
+    with several angles reads them once for all (codegen.casadi_c prints
+    its sincos calls as one block), so each further angle costs the 28
+    operations and the quadrant selects, not the 12 loads.
     (A trial with a 128-entry sin/cos table and degree-3/4 polynomials
     would save ~25 cycles but measured 3.8 ulp on [0, 2 pi]: the rounded
     table entries cancel against the polynomial term.) Domain of the

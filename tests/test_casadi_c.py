@@ -185,3 +185,23 @@ def test_header_carries_the_calling_contract(every_op):
     for macro, value in (("SZ_ARG", 3), ("SZ_RES", 2), ("SZ_IW", 0), ("SZ_W", 0)):
         assert f"#define tst_law_{macro} {value}" in h
     assert "int tst_law_checkout(void);" in h and "extern float tst_law_constants[" in h
+
+
+def test_an_angle_from_another_angles_sincos_is_printed_after_it(tmp_path):
+    """sin(0.5 cos q1 + q2) needs cos q1 first: the sincos blocks follow the angles' dependencies."""
+    def body(x, r, z):
+        return [ca.sin(0.5 * ca.cos(x[0]) + x[1]) * ca.sin(x[0]), ca.cos(ca.acos(0.3 * ca.sin(x[1])))], [z[0]]
+
+    fn = _function("tst_law", 2, 1, body)
+    c_path, _ = casadi_c.generate(fn, str(tmp_path))
+    so = tmp_path / "libdep.so"
+    subprocess.run(["gcc", *STRICT, "-fPIC", "-shared", c_path, "-o", str(so), "-lm"], check=True,
+                   capture_output=True, text=True)
+    lib = ctypes.CDLL(str(so))
+    assert casadi_c.operation_counts(fn)["sincos"] == 4
+    for x, r, z in _samples(5):
+        x, z = x[:2], z
+        f32 = [np.float32(a).astype(float) for a in (x, r, z)]
+        u, _ = _call(lib, fn, x, r, z)
+        u_ref = np.array(fn(*f32)[0], dtype=float).ravel()
+        np.testing.assert_allclose(u, u_ref, rtol=0, atol=fn.n_instructions() * EPS32)

@@ -623,3 +623,70 @@ def test_target_build_takes_the_same_paths(tmp_path):
         assert host.z.tolist() == pil.z.tolist(), k
         seen |= s_h
     assert seen & STATUS_Z_REJECTED and seen & STATUS_NONFINITE_INPUT  # the hardening paths ran
+
+
+# ------------------------------- the bit-pattern range tests are the float comparisons
+
+#: ranges of the probe law's four z entries and two u entries (ours): a zero lower bound, a zero
+#: upper bound, a symmetric range, a range of one sign; u one symmetric and one not
+RANGE_Z_MIN = np.array([0.0, -5.0, -2.0, 1.0])
+RANGE_Z_MAX = np.array([5.0, 0.0, 2.0, 3.0])
+RANGE_U_MIN = np.array([-4.0, -1.0])
+RANGE_U_MAX = np.array([4.0, 7.0])
+
+
+def _range_probe_law():
+    # z_next = z (so a z on entry is also the z_next tested by the fast path), u = x; numbers ours
+    x, r, z = ca.SX.sym("x", 2), ca.SX.sym("r", 1), ca.SX.sym("z", 4)
+    step = ca.Function("rng", [x, r, z], [x, z], ["x", "r", "z"], ["u", "z_next"])
+    return Law(name="range probe", step=step, numpy_step=None, z0=np.array([1.0, -1.0, 0.0, 2.0]),
+               z_min=RANGE_Z_MIN, z_max=RANGE_Z_MAX, u_min=RANGE_U_MIN, u_max=RANGE_U_MAX,
+               u_safe=np.zeros(2), period=0.01, x_names=("a", "b"), r_names=("c",),
+               z_names=("z0", "z1", "z2", "z3"), u_names=("u0", "u1"), source="hardening test law (no paper)")
+
+
+def _probes(lo, hi):
+    """float32 values at and around a range: its bounds and their neighbours, +-0, +-Inf, NaNs, subnormals."""
+    f = np.float32
+    vals = [lo, hi, np.nextafter(f(lo), f(-np.inf)), np.nextafter(f(lo), f(np.inf)),
+            np.nextafter(f(hi), f(-np.inf)), np.nextafter(f(hi), f(np.inf)), 0.0, -0.0, np.inf, -np.inf,
+            np.nan, -np.nan, 1e-45, -1e-45, 3.4028235e38, -3.4028235e38, 0.5 * (lo + hi)]
+    out = np.array(vals, dtype=np.float32)
+    return np.concatenate([out, np.frombuffer(np.uint32(0xFFC00001).tobytes(), dtype=np.float32)])
+
+
+@pytest.fixture(scope="module")
+def range_ctl(tmp_path_factory):
+    return HostController(codegen.emit(_range_probe_law(), tmp_path_factory.mktemp("rng") / "r",
+                                       prefix="hdrng", target=False))
+
+
+def test_z_entry_range_test_is_the_float_comparison(range_ctl):
+    """Z_INVALID exactly when lo <= z <= hi is false in float32 (NaN and -0 included), per entry."""
+    ctl = range_ctl
+    for i, (lo, hi) in enumerate(zip(RANGE_Z_MIN, RANGE_Z_MAX)):
+        for v in _probes(lo, hi):
+            ctl.reset()
+            z = ctl.z.copy()
+            z[i] = v
+            ctl.set_z(z)
+            _, s = ctl.step([0.0, 0.0], [0.0])
+            inside = bool(np.float32(lo) <= v <= np.float32(hi))
+            assert bool(s & STATUS_Z_INVALID) == (not inside), (i, v, s)
+
+
+def test_fast_path_and_saturation_agree_with_the_float_comparison(range_ctl):
+    """u = x clipped to [u_min, u_max] with SATURATED exactly when clipped; NaN x is NONFINITE_INPUT."""
+    ctl = range_ctl
+    for i, (lo, hi) in enumerate(zip(RANGE_U_MIN, RANGE_U_MAX)):
+        for v in _probes(lo, hi):
+            ctl.reset()
+            x = np.zeros(2, dtype=np.float32)
+            x[i] = v
+            u, s = ctl.step(x, [0.0])
+            if not np.isfinite(v):
+                assert s & STATUS_NONFINITE_INPUT, (i, v, s)
+                continue
+            assert u[i] == np.clip(v, np.float32(lo), np.float32(hi)), (i, v, u)
+            assert bool(s & 1) == bool(v < np.float32(lo) or v > np.float32(hi)), (i, v, s)   # SATURATED = 1
+            assert not s & (STATUS_FAULT | STATUS_Z_LIMITED), (i, v, s)
