@@ -15,7 +15,7 @@ from .errors import CodegenError
 from .render import MATH_FUNCTIONS
 
 __all__ = ["HOST_CC", "TARGET_CC", "TARGET_NM", "TARGET_SIZE", "TARGET_OBJCOPY", "WARN_FLAGS",
-           "FP_FLAGS", "CASADI_FILE_FLAGS", "HOST_FLAGS", "TARGET_FLAGS",
+           "FP_FLAGS", "CASADI_FILE_FLAGS", "HOST_FLAGS", "TARGET_FLAGS", "TARGET_CONTROLLER_FLAGS",
            "TARGET_LDFLAGS", "TARGET_MISSING", "flag_sets", "run",
            "build_host", "build_target", "elf_symbols", "forbidden_symbols",
            "gate_symbols", "size_berkeley", "tool_version"]
@@ -45,14 +45,17 @@ CASADI_FILE_FLAGS = ("-Wno-unused-parameter",)
 HOST_FLAGS = ("-O2", "-fPIC")
 #: -fstack-usage writes <object>.su beside each object (the frame of every
 #: function), read by codegen.budget for the worst-case stack depth.
-#: -mslow-flash-data: constants by MOVW/MOVT instead of literal-pool loads,
-#: which on the TM4C129 wait 5 cycles each (a data read from flash;
+TARGET_FLAGS = ("-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16",
+                "-mfloat-abi=hard", "-O2", "-ffunction-sections",
+                "-fdata-sections", "-fstack-usage")
+#: For the controller's objects (law, certificate, wrapper) only:
+#: -mslow-flash-data writes constants as MOVW/MOVT instead of literal-pool
+#: loads, which on the TM4C129 wait 5 cycles each (a data read from flash;
 #: codegen.cycles); measured with make bench: 2059 -> 1975 cycles per step on
 #: biped6_blf, one sincos 71 -> 66. Code generation only, no change of
-#: arithmetic.
-TARGET_FLAGS = ("-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16",
-                "-mfloat-abi=hard", "-O2", "-mslow-flash-data", "-ffunction-sections",
-                "-fdata-sections", "-fstack-usage")
+#: arithmetic. The firmware (startup, main, board) keeps its literal pools:
+#: it runs once or is not on the step's path.
+TARGET_CONTROLLER_FLAGS = ("-mslow-flash-data",)
 TARGET_LDFLAGS = ("-nostartfiles", "--specs=nano.specs", "-Wl,--gc-sections")
 
 
@@ -76,6 +79,7 @@ def flag_sets(prefix):
         "host_cc": list(HOST_FLAGS),
         "host_ld": ["-shared", "-lm"],
         "target_cc": list(TARGET_FLAGS),
+        "target_controller_only": list(TARGET_CONTROLLER_FLAGS),
         "target_ld": list(TARGET_LDFLAGS) + ["-T", f"firmware/{prefix}_tm4c129.ld",
                                              f"-Wl,-Map=firmware/{prefix}.map", "-lm"],
     }
@@ -174,7 +178,8 @@ def build_target(root, prefix, controller_sources, firmware_sources, *,
     for group, sources in (("ctrl", controller_sources), ("fw", firmware_sources)):
         for src, is_casadi in sources:
             obj = f"firmware/{objdir}/{os.path.splitext(os.path.basename(src))[0]}.o"
-            _compile(TARGET_CC, cflags, src, obj, is_casadi, root)
+            extra = list(fl["target_controller_only"]) if group == "ctrl" else []
+            _compile(TARGET_CC, cflags + extra, src, obj, is_casadi, root)
             objs.append(obj)
             if group == "ctrl":
                 ctrl_objs.append(obj)
