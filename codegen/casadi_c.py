@@ -663,6 +663,75 @@ def _schedule(low):
     return order
 
 
+def _max_live(low, order):
+    """Most values alive at once when the nodes are printed in ``order`` (inputs and constants not counted)."""
+    g = low.graph
+    pos = {i: k for k, i in enumerate(order)}
+    outputs = set(low.outputs.values())
+    last = {}
+    for i in order:
+        for a in g.args(i):
+            last[a] = max(last.get(a, -1), pos[i])
+    events = [0] * (len(order) + 1)
+    for i in order:
+        if g.op(i) in ("const", "in"):
+            continue
+        end = last.get(i, pos[i] if i in outputs else pos[i])
+        events[pos[i]] += 1
+        events[end + 1] -= 1
+    live = best = 0
+    for e in events:
+        live += e
+        best = max(best, live)
+    return best
+
+
+def _schedule_greedy(low):
+    """Emission order by list scheduling: the ready node that ends the most live values first.
+
+    Ready: every operand printed. Inputs and constants are not scheduled (a
+    load or literal where used). Among the ready nodes the one whose
+    printing frees the most values (operands at their last use), then the
+    one that uses the value printed last (a chain stays in registers), then
+    the oldest. Measured against :func:`_schedule` by :func:`_max_live`;
+    :func:`_body` prints the order with fewer values alive at once.
+    """
+    g = low.graph
+    live = set(low.live)
+    free = {i for i in low.live if g.op(i) in ("const", "in")}
+    users = {i: [] for i in low.live}
+    for i in low.live:
+        for a in set(g.args(i)):
+            users[a].append(i)
+    remaining_uses = {i: len(users[i]) for i in low.live}
+    waiting = {i: sum(1 for a in set(g.args(i)) if a not in free) for i in low.live if i not in free}
+    ready = {i for i, n in waiting.items() if n == 0}
+    order, prev = [], None
+    printed = set()
+    while ready:
+        def score(i):
+            ends = sum(1 for a in set(g.args(i)) if a not in free and remaining_uses[a] == 1)
+            chain = 1 if prev is not None and prev in g.args(i) else 0
+            return (ends, chain, -i)
+        i = max(ready, key=score)
+        ready.discard(i)
+        for a in set(g.args(i)):
+            if a in free and a not in printed:
+                order.append(a)
+                printed.add(a)
+            remaining_uses[a] -= 1
+        order.append(i)
+        printed.add(i)
+        prev = i
+        for u in users[i]:
+            waiting[u] -= 1
+            if waiting[u] == 0:
+                ready.add(u)
+    for i in sorted(live - printed):      # outputs that are inputs or constants
+        order.append(i)
+    return order
+
+
 def _body(low, name, konst, results):
     g = low.graph
     angles = set(low.angles)
@@ -680,7 +749,7 @@ def _body(low, name, konst, results):
     stores = {}
     for (k, e), node in sorted(low.outputs.items()):
         stores.setdefault(node, []).append((k, e))
-    order = _schedule(low)
+    order = min((_schedule(low), _schedule_greedy(low)), key=lambda o: _max_live(low, o))
     # The angles (and what they need) first, then their sincos calls in one
     # block that reads the sincos constants once (fastmath: <name>_sincos_k):
     # with several angles gcc otherwise reloads the 12 constants for each one.
