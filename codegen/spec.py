@@ -321,8 +321,8 @@ def range_key(v):
     return b ^ 0x7FFFFFFF if b & 0x80000000 else b
 
 
-def range_test(lo, hi, table, var):
-    """C test lines and table words that say whether every ``var(i)`` is inside ``[lo[i], hi[i]]``.
+def range_test(lo, hi, var):
+    """C test lines that say whether every ``var(i)`` is inside ``[lo[i], hi[i]]``.
 
     Exactly the float comparisons ``lo <= v && v <= hi`` (NaN outside), done
     on the bit patterns with no FPU compare (each VCMP needs a VMRS and an IT
@@ -337,32 +337,32 @@ def range_test(lo, hi, table, var):
     ----------
     lo, hi : sequence of float
         float32 bounds, finite, ``lo <= hi``.
-    table : str
-        C name of the uint32 table the words go to.
     var : callable
         ``i -> C expression`` of the float32 bits (uint32_t) of element i.
 
     Returns
     -------
-    (list of str, list of int)
+    list of str
         C statements that OR into ``outside`` (0/1) and ``outside_neg``
-        (bit 31), both uint32_t declared by the caller, and the table words.
+        (bit 31), both uint32_t declared by the caller. The bounds are
+        immediates in the code, not a table: a bound that several entries
+        share is one MOVW/MOVT kept in a register (a table read is 2 cycles
+        an entry).
     """
-    lines, words = [], []
+    lines = []
     for i, (a, b) in enumerate(zip(lo, hi)):
         a32, b32 = np.float32(a), np.float32(b)
         if not (np.isfinite(a32) and np.isfinite(b32) and a32 <= b32):
             raise ValueError(f"range_test: bounds [{a!r}, {b!r}] are not finite float32 with lo <= hi")
         if a32 == -b32:
-            lines.append(f"outside_neg |= {table}[{len(words)}] - ({var(i)} & 0x7FFFFFFFu);")
-            words.append(_bits(abs(b32)))
+            m = _bits(abs(b32))
+            lines.append(f"outside_neg |= 0x{m:08X}u - ({var(i)} & 0x7FFFFFFFu);")
         else:
             klo = range_key(np.float32(-0.0) if a32 == 0 else a32)
             khi = range_key(np.float32(0.0) if b32 == 0 else b32)
-            lines.append(f"outside |= (uint32_t)(({{key}}({var(i)}) - {table}[{len(words)}]) "
-                         f"> {table}[{len(words) + 1}]);")
-            words += [klo, (khi - klo) & 0xFFFFFFFF]
-    return lines, words
+            kw = (khi - klo) & 0xFFFFFFFF
+            lines.append(f"outside |= (uint32_t)(({{key}}({var(i)}) - 0x{klo:08X}u) > 0x{kw:08X}u);")
+    return lines
 
 
 def wrapper_context(spec):
@@ -375,8 +375,7 @@ def wrapper_context(spec):
         literals, one per z entry, or one unused 0 when nz = 0),
         ``z_reject_widths``, ``z_range_lines`` (header comment lines),
         ``z_entry_tests``, ``z_next_tests``, ``u_range_tests`` (C lines of
-        :func:`range_test` on ``z``, ``z_next``, ``u_raw``) with their tables
-        ``z_range_words``, ``u_range_words``,
+        :func:`range_test` on ``z``, ``z_next``, ``u_raw``), ``uses_range_key``,
         ``status_flags`` ((NAME, value, meaning) rows), ``board_status_bits``,
         ``fault_reinit_steps``, ``has_certificate``, ``certificate_what`` and
         ``arg_z`` (the certificate monitor's z parameter).
@@ -385,13 +384,13 @@ def wrapper_context(spec):
     p = spec.prefix
     rlo, rhi = z_reject_bounds(spec)
 
-    def tests(lo, hi, table, arr):
-        lines, words = range_test(lo, hi, table, lambda i: f"{p}_bits({arr}[{i}])")
-        return [line.replace("{key}", f"{p}_key") for line in lines], words
+    def tests(lo, hi, arr):
+        lines = range_test(lo, hi, lambda i: f"{p}_bits({arr}[{i}])")
+        return [line.replace("{key}", f"{p}_key") for line in lines]
 
-    z_entry, z_words = tests(spec.z_min, spec.z_max, f"{p}_z_range", "z")
-    z_next, _ = tests(spec.z_min, spec.z_max, f"{p}_z_range", "z_next")
-    u_tests, u_words = tests(spec.u_min, spec.u_max, f"{p}_u_range", "u_raw")
+    z_entry = tests(spec.z_min, spec.z_max, "z")
+    z_next = tests(spec.z_min, spec.z_max, "z_next")
+    u_tests = tests(spec.u_min, spec.u_max, "u_raw")
     lines = [f"  [{i}] {name}: [{c_float(lo)[:-1]}, {c_float(hi)[:-1]}]"
              for i, (name, lo, hi) in enumerate(zip(spec.z_names, spec.z_min, spec.z_max))]
     return dict(
@@ -402,8 +401,6 @@ def wrapper_context(spec):
         z_reject_widths=f"{Z_REJECT_WIDTHS:g}",
         z_entry_tests=z_entry, z_next_tests=z_next, u_range_tests=u_tests,
         uses_range_key=any(f"{p}_key(" in line for line in z_entry + u_tests),
-        z_range_words=[f"0x{w:08X}u" for w in z_words] or ["0u"],
-        u_range_words=[f"0x{w:08X}u" for w in u_words],
         z_range_lines=[_comment_safe(line) for line in lines] or ["  (no internal state)"],
         status_flags=STATUS_FLAGS, board_status_bits=BOARD_STATUS_BITS,
         fault_reinit_steps=FAULT_REINIT_STEPS,
