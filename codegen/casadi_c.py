@@ -732,7 +732,7 @@ def _schedule_greedy(low):
     return order
 
 
-def _body(low, name, konst, results):
+def _body(low, name, konst, offsets):
     g = low.graph
     angles = set(low.angles)
     helpers = set()
@@ -828,12 +828,12 @@ def _body(low, name, konst, results):
             raise CodegenError(f"no C form for node {op!r}")
         lines.append(f"    const float v{i} = {expr};")
         for k, e in stores.pop(i, ()):      # an output is stored as soon as it is known:
-            lines.append(f"    {results[k]}[{e}] = v{i};")   # it need not stay in a register
+            lines.append(f"    out[{offsets[k] + e}] = v{i};")   # it need not stay in a register
         if i in blocks and i != -1:
             lines += sincos_block(blocks[i])
     for node, slots in sorted(stores.items()):   # outputs that are constants or a sin/cos
         for k, e in slots:
-            lines.append(f"    {results[k]}[{e}] = {ref(node)};")
+            lines.append(f"    out[{offsets[k] + e}] = {ref(node)};")
     return lines, helpers
 
 
@@ -863,8 +863,8 @@ def _banner(fn, low):
 def _write_c(fn, path, low):
     name = fn.name()
     konst = _Constants(name)
-    results = tuple(fn.name_out(i) for i in range(fn.n_out()))
-    body, helpers = _body(low, name, konst, results)
+    offsets = tuple(int(sum(fn.nnz_out(j) for j in range(i))) for i in range(fn.n_out()))
+    body, helpers = _body(low, name, konst, offsets)
     helper_text = fastmath.c_helpers(name, helpers, konst).rstrip("\n").split("\n") if helpers else []
     out = _banner(fn, low) + ["", f'#include "{name}.h"', ""]
     out += ["#include <math.h>", "#include <stdint.h>", "#include <string.h>", ""] if helpers else \
@@ -873,22 +873,41 @@ def _write_c(fn, path, low):
     if helpers:
         out += helper_text + [""]
     nin = [fn.nnz_in(i) for i in range(fn.n_in())]
-    out += [
-        f"int {name}(const casadi_real **arg, casadi_real **res, casadi_int *iw, casadi_real *w, int mem)",
-        "{",
-    ]
     used = {i for i, _ in _inputs_used(low)}
-    out += [f"    const float *restrict {_ARGUMENTS[i]} = arg[{i}];"
-            for i in range(fn.n_in()) if nin[i] > 0 and i in used]
-    out += [f"    float *restrict {results[i]} = res[{i}];" for i in range(fn.n_out()) if fn.nnz_out(i) > 0]
-    out += ["    (void)arg;", "    (void)res;", "    (void)iw;", "    (void)w;", "    (void)mem;"]
+    out += [_eval_signature(fn), "{"]
+    out += [f"    (void){_ARGUMENTS[i]};" for i in range(fn.n_in()) if nin[i] == 0 or i not in used]
+    n_out = int(sum(fn.nnz_out(i) for i in range(fn.n_out())))
+    if n_out == 0:
+        out += ["    (void)out;"]
     out += body
+    copy = []
+    for i in range(fn.n_out()):
+        for e in range(fn.nnz_out(i)):
+            copy.append(f"    res[{i}][{e}] = out[{offsets[i] + e}];")
     out += ["    return 0;", "}", "",
+            "/* CasADi's calling convention: arg[i], res[i] as above; iw, w, mem unused */",
+            f"int {name}(const casadi_real **arg, casadi_real **res, casadi_int *iw, casadi_real *w, int mem)",
+            "{",
+            f"    float out[{max(n_out, 1)}];",
+            "    int flag;",
+            "    (void)iw;", "    (void)w;", "    (void)mem;",
+            f"    flag = {name}_eval(" + ", ".join([f"arg[{i}]" for i in range(fn.n_in())] + ["out"]) + ");"]
+    out += copy + ["    return flag;", "}", "",
             f"int {name}_checkout(void)", "{", "    return 0;", "}", "",
             f"void {name}_release(int mem)", "{", "    (void)mem;", "}", ""]
     with open(path, "w", encoding="ascii", newline="\n") as fh:
         fh.write("\n".join(out))
     return len(konst.values)
+
+
+def _eval_signature(fn):
+    """``int <name>_eval(const float *restrict x, ..., float *restrict out)``: the arrays directly.
+
+    ``out`` holds the outputs one after the other (``u`` then ``z_next``,
+    then ``margin``): one pointer register in the step, not one per output.
+    """
+    ins = [f"const float *restrict {_ARGUMENTS[i]}" for i in range(fn.n_in())]
+    return f"int {fn.name()}_eval({', '.join(ins + ['float *restrict out'])})"
 
 
 def _inputs_used(low):
@@ -932,6 +951,10 @@ def _write_h(fn, path, n_constants):
     lines += [
         "",
         f"int {name}(const casadi_real **arg, casadi_real **res, casadi_int *iw, casadi_real *w, int mem);",
+        "/* the same with the arrays passed directly (no arg/res vectors; what the wrapper calls):",
+        " * the outputs one after the other in out; an input of length 0 may be NULL, no two",
+        " * arrays may overlap */",
+        _eval_signature(fn) + ";",
         f"int {name}_checkout(void);",
         f"void {name}_release(int mem);",
         "",

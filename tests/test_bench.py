@@ -80,7 +80,7 @@ def test_law_cycles_are_the_sum_of_its_instruction_costs(straight, tmp_path):
     """Re-derive the law's 0-wait-state cycles from the disassembly alone.
 
     cart_table_lmi's law is straight-line code: each instruction of
-    ``<p>_law`` runs once per step, so its cycles are the sum of the
+    ``<p>_law_eval`` runs once per step, so its cycles are the sum of the
     per-instruction costs plus one pipeline refill for the return.
     """
     import codegen
@@ -89,7 +89,7 @@ def test_law_cycles_are_the_sum_of_its_instruction_costs(straight, tmp_path):
     art = codegen.emit(st.law, tmp_path / "o", prefix=straight["prefix"])
     dump = subprocess.run(["arm-none-eabi-objdump", "-d", art.target_elf], capture_output=True, text=True,
                           check=True).stdout
-    body = dump.split(f"<{straight['prefix']}_law>:\n", 1)[1].split("\n\n", 1)[0]
+    body = dump.split(f"<{straight['prefix']}_law_eval>:\n", 1)[1].split("\n\n", 1)[0]
     total = n = 0
     for line in body.splitlines():
         m = cycles._OBJDUMP_LINE.match(line)
@@ -124,7 +124,7 @@ def test_budget_and_bench_price_a_step_by_the_one_model(tmp_path):
     rng = np.random.default_rng(3)
     x, r = rng.uniform(-0.1, 0.1, st.law.nx), rng.uniform(-0.1, 0.1, st.law.nr)
     pil = PilController(art)
-    on_pil = cycles.CycleModel(pil.emulator, art.target_elf, "ctb_law")
+    on_pil = cycles.CycleModel(pil.emulator, art.target_elf, "ctb_law_eval")
     pil.step(x, r)                      # the same state as the emulator's first step after init
     pil.reset()
     on_pil.take()
@@ -132,7 +132,7 @@ def test_budget_and_bench_price_a_step_by_the_one_model(tmp_path):
     c_pil = on_pil.take()
     emu = Tm4c1294(art.target_elf)
     assert emu.boot()["loop_started"]
-    on_emu = cycles.CycleModel(emu._mu, art.target_elf, "ctb_law")
+    on_emu = cycles.CycleModel(emu._mu, art.target_elf, "ctb_law_eval")
     state, xa, ra, ua = (emu.symbols[f"ctb_{k}"][0] for k in ("state", "x", "r", "u"))
     emu.call("ctb_init", state)
     emu.write_floats("ctb_x", x)

@@ -130,7 +130,7 @@ def test_the_file_is_float32_by_itself(every_op):
     """No double literal, no double libm call, no NULL test, no library min/max/pow/trig."""
     fn, d, _ = every_op
     text = (d / "tst_law.c").read_text()
-    body = text[text.index("int tst_law("):]
+    body = text[text.index("int tst_law_eval("):]
     for banned in (r"arg\[\d\] \?", r"res\[\d\] ?!= ?0", r"\bsinf?\(", r"\bcosf?\(", r"\btanf?\(",
                    r"\bpowf?\(", r"\bfminf?\(", r"\bfmaxf?\(", r"#define", r"\bdouble\b"):
         assert not re.search(banned, body), banned
@@ -159,7 +159,10 @@ def test_target_object_is_the_same_with_or_without_the_build_helpers(every_op, t
         dumps.append(subprocess.run(["arm-none-eabi-objdump", "-d", str(obj)], capture_output=True,
                                     text=True, check=True).stdout.split("\n", 3)[-1])
     assert dumps[0] == dumps[1]
-    assert "bl\t" not in dumps[0]   # straight-line: no call at all (helpers inlined, no libm)
+    body = dumps[0].split("<tst_law_eval>:\n", 1)[1].split("\n\n", 1)[0]
+    assert "bl\t" not in body   # straight-line: no call at all (helpers inlined, no libm)
+    # the CasADi-convention entry only forwards to it
+    assert dumps[0].split("<tst_law>:\n", 1)[1].split("\n\n", 1)[0].count("bl\t") == 1
 
 
 def test_regeneration_is_byte_identical(tmp_path):

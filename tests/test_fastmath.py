@@ -300,4 +300,4 @@ def test_gate_refuses_a_library_call_and_passes_a_law_image(tmp_path):
         build.gate_symbols("leak.o", str(tmp_path))
     art = codegen.emit(arm_law(), tmp_path / "law", prefix="arm2ct")
     build.gate_symbols(art.target_elf, str(tmp_path))   # trig of the law: no libm
-    assert "arm2ct_law" in build.elf_symbols(art.target_elf, str(tmp_path))
+    assert "arm2ct_law_eval" in build.elf_symbols(art.target_elf, str(tmp_path))

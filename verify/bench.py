@@ -93,7 +93,7 @@ def sincos_cycles(tmp):
         if not art.target_elf:
             return None
         pil = PilController(art)
-        model = CycleModel(pil.emulator, art.target_elf, "probe_law")
+        model = CycleModel(pil.emulator, art.target_elf, "probe_law_eval")
         model.take()
         worst = 0
         for a in np.linspace(-np.pi, np.pi, 41):
@@ -185,7 +185,7 @@ def bench_design(path: Path, *, samples: int = 200, sincos: int | None = None) -
         from codegen.pil import PilController
 
         pil = PilController(art)
-        model = CycleModel(pil.emulator, art.target_elf, f"{prefix}_law")
+        model = CycleModel(pil.emulator, art.target_elf, f"{prefix}_law_eval")
         model.take()                                 # the reset call
         per = []
         kinds, law_kinds, functions = Counter(), Counter(), Counter()
