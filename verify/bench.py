@@ -15,7 +15,9 @@ replayed through the target build):
   instructions of IT blocks added back (unicorn skips them);
 - **estimated cycles** per step from those instructions by the cost model
   below, for the whole ``<p>_step`` and for the law function
-  ``<p>_law`` alone (with everything it calls);
+  ``<p>_law_eval`` alone (with everything it calls; for a law with a
+  certificate it computes the certificate's margin too, and the floor counts
+  the margin's operations: codegen.casadi_c.law_function);
 - the ratio to the floor and the share of the loop period;
 - host figures: wall time of each design's preparation (plant, r(t),
   design, law, scenario) and of its C generation + host and target build;
