@@ -71,7 +71,7 @@ from . import fastmath
 from .cfloat import FLT_MAX, c_float
 from .errors import CodegenError
 
-__all__ = ["GENERATOR", "CASADI_OPTIONS", "law_function", "lower", "operation_counts",
+__all__ = ["GENERATOR", "CASADI_OPTIONS", "law_function", "lower", "operation_counts", "nonfinite_reaching_inputs",
            "sx_operation_counts", "generate"]
 
 #: Name and version of this printer (in the digest and the manifest):
@@ -563,6 +563,51 @@ def operation_counts(fn):
     c["sincos"] = len(low.angles)
     c["outputs"] = len(low.outputs)
     return {k: int(v) for k, v in sorted(c.items()) if v}
+
+
+#: operand positions of a printed node through which a NaN or an Inf always
+#: reaches its result in IEEE-754 arithmetic: a sum, difference or product
+#: with a NaN or Inf operand is NaN or Inf (Inf - Inf and Inf x 0 are NaN),
+#: so is a quotient with one in the numerator (not the denominator: x / Inf
+#: = 0), a negation, |x|, sqrt; and our sincos gives NaN for both (the
+#: reduction computes Inf - Inf). Selects, comparisons, min/max, the cube
+#: roots and powc may drop one.
+_NONFINITE_KEPT = {"add": (0, 1), "sub": (0, 1), "mul": (0, 1), "div": (0,), "neg": (0,), "abs": (0,),
+                   "sqrt": (0,), "sin_of": (0,), "cos_of": (0,)}
+
+
+def nonfinite_reaching_inputs(fn, outputs=(0, 1)):
+    """The input elements a NaN or Inf in which always makes one of ``outputs`` NaN or Inf.
+
+    Read on the printed graph (:func:`lower`): an input element is in the set
+    when some path from it to an element of one of ``outputs`` passes only
+    through the operand positions of :data:`_NONFINITE_KEPT`. The wrapper need
+    not test such an element before the law: the law's output test sees it
+    (and the out-of-line checks then report NONFINITE_INPUT, as before).
+
+    Parameters
+    ----------
+    fn : casadi.Function
+    outputs : tuple of int
+        Output indices the caller tests for NaN/Inf (the step's u and z_next).
+
+    Returns
+    -------
+    set of (int, int)
+        ``(input index, element)``.
+    """
+    low = lower(fn)
+    g = low.graph
+    kept = {node for (k, _), node in low.outputs.items() if k in outputs}
+    stack = list(kept)
+    while stack:
+        n = stack.pop()
+        for pos in _NONFINITE_KEPT.get(g.op(n), ()):
+            a = g.args(n)[pos]
+            if a not in kept:
+                kept.add(a)
+                stack.append(a)
+    return {tuple(g.value(n)) for n in kept if g.op(n) == "in"}
 
 
 def sx_operation_counts(fn):

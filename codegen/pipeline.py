@@ -84,6 +84,11 @@ def _write_sources(root, spec, fn, digest, board=None, cert_fn=None):
     if cert_fn is not None:
         casadi_c.generate(cert_fn, c_dir)      # <p>_cert.{c,h}: the certificate, same printer
     ctx, sched = render.context(spec, digest, board=board)
+    # the input elements the step tests before the law: those a NaN/Inf in which the law's
+    # u or z_next need not show (casadi_c.nonfinite_reaching_inputs); the others show there
+    reaching = casadi_c.nonfinite_reaching_inputs(fn)
+    ctx = dict(ctx, x_tested=[i for i in range(spec.nx) if (0, i) not in reaching],
+               r_tested=[i for i in range(spec.nr) if (1, i) not in reaching])
     render.render("f32.h.j2", ctx, os.path.join(c_dir, f"{p}_f32.h"))
     render.render("controller.h.j2", ctx, os.path.join(c_dir, f"{p}_controller.h"))
     render.render("controller.c.j2", ctx, os.path.join(c_dir, f"{p}_controller.c"))

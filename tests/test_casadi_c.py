@@ -208,3 +208,35 @@ def test_an_angle_from_another_angles_sincos_is_printed_after_it(tmp_path):
         u, _ = _call(lib, fn, x, r, z)
         u_ref = np.array(fn(*f32)[0], dtype=float).ravel()
         np.testing.assert_allclose(u, u_ref, rtol=0, atol=fn.n_instructions() * EPS32)
+
+
+def test_nonfinite_reaching_inputs_follow_the_ieee_rules():
+    """Through +, -, x, a numerator, sqrt, |.|, sin/cos a NaN or Inf always arrives; through a denominator,
+    a min/max or a select it may not, and an unused or multiplied-by-0 input never does."""
+    def body(x, r, z):
+        return [x[0] * x[1] - ca.sqrt(ca.fabs(x[2])), ca.sin(r[0]) + 1.0 / x[3], ca.fmin(x[4], 2.0) + 0.0 * x[5]], [z[0]]
+
+    fn = _function("nf_law", 7, 1, body)
+    got = casadi_c.nonfinite_reaching_inputs(fn)
+    assert got == {(0, 0), (0, 1), (0, 2), (1, 0), (2, 0)}
+    # and the printed law does what the set says, in float32
+    import tempfile
+    with tempfile.TemporaryDirectory() as tmp:
+        c_path, _ = casadi_c.generate(fn, tmp)
+        so = f"{tmp}/libnf.so"
+        subprocess.run(["gcc", *STRICT, "-fPIC", "-shared", c_path, "-o", so, "-lm"], check=True,
+                       capture_output=True, text=True)
+        lib = ctypes.CDLL(so)
+        base = [np.array([0.5, -1.5, 2.0, 4.0, 1.0, 3.0, 0.25]), np.array([0.3, 0.0]), np.array([0.1])]
+        for arg, n in ((0, 7), (1, 2), (2, 1)):
+            for e in range(n):
+                for bad in (np.nan, np.inf, -np.inf):
+                    ins = [a.copy() for a in base]
+                    ins[arg][e] = bad
+                    f = ctypes.POINTER(ctypes.c_float)
+                    a32 = [np.ascontiguousarray(a, dtype=np.float32) for a in ins]
+                    outs = [np.zeros(fn.nnz_out(i), dtype=np.float32) for i in range(fn.n_out())]
+                    lib.nf_law((f * 3)(*(a.ctypes.data_as(f) for a in a32)),
+                               (f * 2)(*(o.ctypes.data_as(f) for o in outs)), None, None, 0)
+                    if (arg, e) in got:
+                        assert not np.all(np.isfinite(np.r_[outs[0], outs[1]])), (arg, e, bad, outs)

@@ -690,3 +690,25 @@ def test_fast_path_and_saturation_agree_with_the_float_comparison(range_ctl):
             assert u[i] == np.clip(v, np.float32(lo), np.float32(hi)), (i, v, u)
             assert bool(s & 1) == bool(v < np.float32(lo) or v > np.float32(hi)), (i, v, s)   # SATURATED = 1
             assert not s & (STATUS_FAULT | STATUS_Z_LIMITED), (i, v, s)
+
+
+@pytest.mark.parametrize("key", ["blf", "pid", "hinf_block", "lmi", "preview"])
+def test_any_nonfinite_input_element_is_nonfinite_input(built, key):
+    """NaN or +-Inf in any one element of x or r: exactly NONFINITE_INPUT, u = u_safe, z and the fault
+    count kept -- whether the wrapper tests that element before the law or sees it in the law's output
+    (codegen.casadi_c.nonfinite_reaching_inputs) and reports it from the out-of-line checks."""
+    b = built(key)
+    ctl = b.controller()
+    x0, r0 = _normal_inputs(b)
+    ctl.step(x0, r0)
+    for which, base in (("x", x0), ("r", r0)):
+        for i in range(len(base)):
+            for bad in (np.nan, np.inf, -np.inf):
+                z_before, count_before = ctl.z.copy(), ctl.fault_count
+                v = np.array(base, dtype=float)
+                v[i] = bad
+                u, s = ctl.step(v, r0) if which == "x" else ctl.step(x0, v)
+                assert s == STATUS_NONFINITE_INPUT, (which, i, bad, s)
+                np.testing.assert_array_equal(u, b.u_safe)
+                np.testing.assert_array_equal(ctl.z, z_before)
+                assert ctl.fault_count == count_before
