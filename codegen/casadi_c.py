@@ -27,7 +27,8 @@ post-processor cannot see:
   are one node), constants folded, ``x / c`` as ``x * (1/c)``, ``a - (a - b)``
   as ``b``, negations folded into the neighbouring add or multiply;
 - ``sin``/``cos``/``tan`` of one angle from one call of our fixed-cost
-  ``sincos`` (:mod:`codegen.fastmath`), and an angle ``a +- b`` whose two
+  ``sincos`` (:mod:`codegen.fastmath`), all calls in one block after the
+  angles, reading the sincos constants once; an angle ``a +- b`` whose two
   parts have their sincos anyway from the sum formulas (4 multiplies and
   2 adds instead of a second sincos): a 3-joint chain needs one sincos per
   joint, not per link;
@@ -49,6 +50,13 @@ post-processor cannot see:
 
 The printed body is straight-line code: no loop, no call (the helpers are
 inlined), selects as IT blocks, no work vector (``SZ_W = SZ_IW = 0``).
+For a law with a certificate the printed ``<prefix>_law`` also outputs the
+certificate's margin (:func:`law_function`, ``with_margin``): the wrapper's
+monitor then costs what the margin does not share with the step, and no
+second call (the standalone ``<prefix>_cert`` stays for
+``<prefix>_certificate``; both print the same SX expression and agree to
+float32 rounding, bit for bit unless the fused graph takes a sincos from the
+sum formulas that the margin alone computes directly).
 """
 
 import hashlib
@@ -63,7 +71,7 @@ from . import fastmath
 from .cfloat import FLT_MAX, c_float
 from .errors import CodegenError
 
-__all__ = ["GENERATOR", "CASADI_OPTIONS", "law_function", "lower", "operation_counts",
+__all__ = ["GENERATOR", "CASADI_OPTIONS", "law_function", "lower", "operation_counts", "nonfinite_reaching_inputs",
            "sx_operation_counts", "generate"]
 
 #: Name and version of this printer (in the digest and the manifest):
@@ -121,18 +129,24 @@ _NUMPY = {"add": np.add, "sub": np.subtract, "mul": np.multiply, "div": np.divid
           "sign": np.sign, "copy": lambda a: a}
 
 
-def law_function(spec):
+def law_function(spec, *, with_margin=True):
     """Return the step as a dense SX ``casadi.Function`` named ``<prefix>_law``.
 
     Parameters
     ----------
     spec : codegen.spec.LawSpec
+    with_margin : bool
+        For a law with a certificate, also output its margin at (x, r, z)
+        (the wrapper's certificate monitor): one function, so the printer
+        shares what the margin and the step have in common (the errors
+        x - r, the inputs read once) and the wrapper makes one call.
 
     Returns
     -------
     casadi.Function
-        ``(x[nx], r[nr], z[nz]) -> (u[nu], z_next[nz])``. An MX step is
-        expanded to SX first (straight-line code, no work vectors).
+        ``(x[nx], r[nr], z[nz]) -> (u[nu], z_next[nz])``, plus ``margin[1]``
+        with a certificate and ``with_margin``. An MX step is expanded to SX
+        first (straight-line code, no work vectors).
     """
     f = spec.step
     if not f.is_a("SXFunction"):
@@ -143,6 +157,11 @@ def law_function(spec):
     u, z_next = f(x, r, z)
     u = ca.densify(ca.reshape(u, spec.nu, 1))
     z_next = ca.densify(ca.reshape(z_next, spec.nz, 1))
+    if with_margin and spec.certificate is not None:
+        cert = certificate_function(spec)
+        margin = cert(x, r, z)
+        return ca.Function(f"{spec.prefix}_law", [x, r, z], [u, z_next, margin],
+                           ["x", "r", "z"], ["u", "z_next", "margin"])
     return ca.Function(f"{spec.prefix}_law", [x, r, z], [u, z_next],
                        ["x", "r", "z"], ["u", "z_next"])
 
@@ -546,6 +565,51 @@ def operation_counts(fn):
     return {k: int(v) for k, v in sorted(c.items()) if v}
 
 
+#: operand positions of a printed node through which a NaN or an Inf always
+#: reaches its result in IEEE-754 arithmetic: a sum, difference or product
+#: with a NaN or Inf operand is NaN or Inf (Inf - Inf and Inf x 0 are NaN),
+#: so is a quotient with one in the numerator (not the denominator: x / Inf
+#: = 0), a negation, |x|, sqrt; and our sincos gives NaN for both (the
+#: reduction computes Inf - Inf). Selects, comparisons, min/max, the cube
+#: roots and powc may drop one.
+_NONFINITE_KEPT = {"add": (0, 1), "sub": (0, 1), "mul": (0, 1), "div": (0,), "neg": (0,), "abs": (0,),
+                   "sqrt": (0,), "sin_of": (0,), "cos_of": (0,)}
+
+
+def nonfinite_reaching_inputs(fn, outputs=(0, 1)):
+    """The input elements a NaN or Inf in which always makes one of ``outputs`` NaN or Inf.
+
+    Read on the printed graph (:func:`lower`): an input element is in the set
+    when some path from it to an element of one of ``outputs`` passes only
+    through the operand positions of :data:`_NONFINITE_KEPT`. The wrapper need
+    not test such an element before the law: the law's output test sees it
+    (and the out-of-line checks then report NONFINITE_INPUT, as before).
+
+    Parameters
+    ----------
+    fn : casadi.Function
+    outputs : tuple of int
+        Output indices the caller tests for NaN/Inf (the step's u and z_next).
+
+    Returns
+    -------
+    set of (int, int)
+        ``(input index, element)``.
+    """
+    low = lower(fn)
+    g = low.graph
+    kept = {node for (k, _), node in low.outputs.items() if k in outputs}
+    stack = list(kept)
+    while stack:
+        n = stack.pop()
+        for pos in _NONFINITE_KEPT.get(g.op(n), ()):
+            a = g.args(n)[pos]
+            if a not in kept:
+                kept.add(a)
+                stack.append(a)
+    return {tuple(g.value(n)) for n in kept if g.op(n) == "in"}
+
+
 def sx_operation_counts(fn):
     """Instructions by CasADi operation name in ``fn``'s SX algorithm (before our rewrites)."""
     c = Counter(_CA_OP.get(fn.instruction_id(k), "?") for k in range(fn.n_instructions()))
@@ -644,7 +708,76 @@ def _schedule(low):
     return order
 
 
-def _body(low, name, konst, results):
+def _max_live(low, order):
+    """Most values alive at once when the nodes are printed in ``order`` (inputs and constants not counted)."""
+    g = low.graph
+    pos = {i: k for k, i in enumerate(order)}
+    outputs = set(low.outputs.values())
+    last = {}
+    for i in order:
+        for a in g.args(i):
+            last[a] = max(last.get(a, -1), pos[i])
+    events = [0] * (len(order) + 1)
+    for i in order:
+        if g.op(i) in ("const", "in"):
+            continue
+        end = last.get(i, pos[i] if i in outputs else pos[i])
+        events[pos[i]] += 1
+        events[end + 1] -= 1
+    live = best = 0
+    for e in events:
+        live += e
+        best = max(best, live)
+    return best
+
+
+def _schedule_greedy(low):
+    """Emission order by list scheduling: the ready node that ends the most live values first.
+
+    Ready: every operand printed. Inputs and constants are not scheduled (a
+    load or literal where used). Among the ready nodes the one whose
+    printing frees the most values (operands at their last use), then the
+    one that uses the value printed last (a chain stays in registers), then
+    the oldest. Measured against :func:`_schedule` by :func:`_max_live`;
+    :func:`_body` prints the order with fewer values alive at once.
+    """
+    g = low.graph
+    live = set(low.live)
+    free = {i for i in low.live if g.op(i) in ("const", "in")}
+    users = {i: [] for i in low.live}
+    for i in low.live:
+        for a in set(g.args(i)):
+            users[a].append(i)
+    remaining_uses = {i: len(users[i]) for i in low.live}
+    waiting = {i: sum(1 for a in set(g.args(i)) if a not in free) for i in low.live if i not in free}
+    ready = {i for i, n in waiting.items() if n == 0}
+    order, prev = [], None
+    printed = set()
+    while ready:
+        def score(i):
+            ends = sum(1 for a in set(g.args(i)) if a not in free and remaining_uses[a] == 1)
+            chain = 1 if prev is not None and prev in g.args(i) else 0
+            return (ends, chain, -i)
+        i = max(ready, key=score)
+        ready.discard(i)
+        for a in set(g.args(i)):
+            if a in free and a not in printed:
+                order.append(a)
+                printed.add(a)
+            remaining_uses[a] -= 1
+        order.append(i)
+        printed.add(i)
+        prev = i
+        for u in users[i]:
+            waiting[u] -= 1
+            if waiting[u] == 0:
+                ready.add(u)
+    for i in sorted(live - printed):      # outputs that are inputs or constants
+        order.append(i)
+    return order
+
+
+def _body(low, name, konst, offsets):
     g = low.graph
     angles = set(low.angles)
     helpers = set()
@@ -661,7 +794,40 @@ def _body(low, name, konst, results):
     stores = {}
     for (k, e), node in sorted(low.outputs.items()):
         stores.setdefault(node, []).append((k, e))
-    for i in _schedule(low):
+    order = min((_schedule(low), _schedule_greedy(low)), key=lambda o: _max_live(low, o))
+    # The angles (and what they need) first, then their sincos calls in one
+    # block that reads the sincos constants once (fastmath: <name>_sincos_k):
+    # with several angles gcc otherwise reloads the 12 constants for each one.
+    # An angle computed from another's sincos (acos of a law of cosines) waits
+    # for the block before it: blocks by dependency level.
+    blocks = {}                    # node printed just before a block (-1: before all) -> its angles
+    if angles:
+        helpers.add("sincos")
+        placed, head, remaining, key = set(), [], list(low.angles), -1
+        while remaining:
+            level = [a for a in remaining
+                     if not any(g.op(j) in ("sin_of", "cos_of") and g.args(j)[0] in remaining
+                                for j in _live(g, [a]))]
+            need = set(_live(g, level)) - placed
+            first = [i for i in order if i in need]
+            head += first
+            placed |= need
+            printed = [i for i in first if g.op(i) not in ("const", "sin_of", "cos_of")]
+            key = printed[-1] if printed else key
+            blocks.setdefault(key, []).extend(level)
+            remaining = [a for a in remaining if a not in level]
+        order = head + [i for i in order if i not in placed]
+
+    def sincos_block(level):
+        kc = ", ".join(konst(v) for v in fastmath.SINCOS_CONSTANTS)
+        out = [f"    const float sincos_k{level[0]}[{len(fastmath.SINCOS_CONSTANTS)}] = {{ {kc} }};"]
+        for a in level:
+            out.append(f"    float s{a}, c{a};")
+            out.append(f"    {name}_sincos_k({ref(a)}, &s{a}, &c{a}, sincos_k{level[0]});")
+        return out
+
+    lines += sincos_block(blocks[-1]) if -1 in blocks else []
+    for i in order:
         op, args, value = g.nodes[i]
         a = [ref(j) for j in args]
         if op == "const" or op in ("sin_of", "cos_of"):
@@ -707,14 +873,12 @@ def _body(low, name, konst, results):
             raise CodegenError(f"no C form for node {op!r}")
         lines.append(f"    const float v{i} = {expr};")
         for k, e in stores.pop(i, ()):      # an output is stored as soon as it is known:
-            lines.append(f"    {results[k]}[{e}] = v{i};")   # it need not stay in a register
-        if i in angles:
-            helpers.add("sincos")
-            lines.append(f"    float s{i}, c{i};")
-            lines.append(f"    {name}_sincos(v{i}, &s{i}, &c{i});")
+            lines.append(f"    out[{offsets[k] + e}] = v{i};")   # it need not stay in a register
+        if i in blocks and i != -1:
+            lines += sincos_block(blocks[i])
     for node, slots in sorted(stores.items()):   # outputs that are constants or a sin/cos
         for k, e in slots:
-            lines.append(f"    {results[k]}[{e}] = {ref(node)};")
+            lines.append(f"    out[{offsets[k] + e}] = {ref(node)};")
     return lines, helpers
 
 
@@ -724,7 +888,8 @@ def _banner(fn, low):
     shown = ", ".join(f"{k} {v}" for k, v in counts.items())
     raw = ", ".join(f"{k} {v}" for k, v in sx.items())
     return [
-        f"/* {fn.name()}: the control law's {'step' if fn.n_out() == 2 else 'certificate margin'}, float32 C.",
+        f"/* {fn.name()}: the control law's "
+        f"{ {1: 'certificate margin', 2: 'step'}.get(fn.n_out(), 'step and its certificate margin')}, float32 C.",
         " *",
         f" * Written by {GENERATOR} (the toolchain's printer of CasADi SX",
         " * algorithms; see codegen/casadi_c.py) from its SX function.",
@@ -743,8 +908,8 @@ def _banner(fn, low):
 def _write_c(fn, path, low):
     name = fn.name()
     konst = _Constants(name)
-    results = tuple(fn.name_out(i) for i in range(fn.n_out()))
-    body, helpers = _body(low, name, konst, results)
+    offsets = tuple(int(sum(fn.nnz_out(j) for j in range(i))) for i in range(fn.n_out()))
+    body, helpers = _body(low, name, konst, offsets)
     helper_text = fastmath.c_helpers(name, helpers, konst).rstrip("\n").split("\n") if helpers else []
     out = _banner(fn, low) + ["", f'#include "{name}.h"', ""]
     out += ["#include <math.h>", "#include <stdint.h>", "#include <string.h>", ""] if helpers else \
@@ -753,22 +918,41 @@ def _write_c(fn, path, low):
     if helpers:
         out += helper_text + [""]
     nin = [fn.nnz_in(i) for i in range(fn.n_in())]
-    out += [
-        f"int {name}(const casadi_real **arg, casadi_real **res, casadi_int *iw, casadi_real *w, int mem)",
-        "{",
-    ]
     used = {i for i, _ in _inputs_used(low)}
-    out += [f"    const float *restrict {_ARGUMENTS[i]} = arg[{i}];"
-            for i in range(fn.n_in()) if nin[i] > 0 and i in used]
-    out += [f"    float *restrict {results[i]} = res[{i}];" for i in range(fn.n_out()) if fn.nnz_out(i) > 0]
-    out += ["    (void)arg;", "    (void)res;", "    (void)iw;", "    (void)w;", "    (void)mem;"]
+    out += [_eval_signature(fn), "{"]
+    out += [f"    (void){_ARGUMENTS[i]};" for i in range(fn.n_in()) if nin[i] == 0 or i not in used]
+    n_out = int(sum(fn.nnz_out(i) for i in range(fn.n_out())))
+    if n_out == 0:
+        out += ["    (void)out;"]
     out += body
+    copy = []
+    for i in range(fn.n_out()):
+        for e in range(fn.nnz_out(i)):
+            copy.append(f"    res[{i}][{e}] = out[{offsets[i] + e}];")
     out += ["    return 0;", "}", "",
+            "/* CasADi's calling convention: arg[i], res[i] as above; iw, w, mem unused */",
+            f"int {name}(const casadi_real **arg, casadi_real **res, casadi_int *iw, casadi_real *w, int mem)",
+            "{",
+            f"    float out[{max(n_out, 1)}];",
+            "    int flag;",
+            "    (void)iw;", "    (void)w;", "    (void)mem;",
+            f"    flag = {name}_eval(" + ", ".join([f"arg[{i}]" for i in range(fn.n_in())] + ["out"]) + ");"]
+    out += copy + ["    return flag;", "}", "",
             f"int {name}_checkout(void)", "{", "    return 0;", "}", "",
             f"void {name}_release(int mem)", "{", "    (void)mem;", "}", ""]
     with open(path, "w", encoding="ascii", newline="\n") as fh:
         fh.write("\n".join(out))
     return len(konst.values)
+
+
+def _eval_signature(fn):
+    """``int <name>_eval(const float *restrict x, ..., float *restrict out)``: the arrays directly.
+
+    ``out`` holds the outputs one after the other (``u`` then ``z_next``,
+    then ``margin``): one pointer register in the step, not one per output.
+    """
+    ins = [f"const float *restrict {_ARGUMENTS[i]}" for i in range(fn.n_in())]
+    return f"int {fn.name()}_eval({', '.join(ins + ['float *restrict out'])})"
 
 
 def _inputs_used(low):
@@ -812,6 +996,10 @@ def _write_h(fn, path, n_constants):
     lines += [
         "",
         f"int {name}(const casadi_real **arg, casadi_real **res, casadi_int *iw, casadi_real *w, int mem);",
+        "/* the same with the arrays passed directly (no arg/res vectors; what the wrapper calls):",
+        " * the outputs one after the other in out; an input of length 0 may be NULL, no two",
+        " * arrays may overlap */",
+        _eval_signature(fn) + ";",
         f"int {name}_checkout(void);",
         f"void {name}_release(int mem);",
         "",

@@ -130,7 +130,7 @@ def test_the_file_is_float32_by_itself(every_op):
     """No double literal, no double libm call, no NULL test, no library min/max/pow/trig."""
     fn, d, _ = every_op
     text = (d / "tst_law.c").read_text()
-    body = text[text.index("int tst_law("):]
+    body = text[text.index("int tst_law_eval("):]
     for banned in (r"arg\[\d\] \?", r"res\[\d\] ?!= ?0", r"\bsinf?\(", r"\bcosf?\(", r"\btanf?\(",
                    r"\bpowf?\(", r"\bfminf?\(", r"\bfmaxf?\(", r"#define", r"\bdouble\b"):
         assert not re.search(banned, body), banned
@@ -159,7 +159,10 @@ def test_target_object_is_the_same_with_or_without_the_build_helpers(every_op, t
         dumps.append(subprocess.run(["arm-none-eabi-objdump", "-d", str(obj)], capture_output=True,
                                     text=True, check=True).stdout.split("\n", 3)[-1])
     assert dumps[0] == dumps[1]
-    assert "bl\t" not in dumps[0]   # straight-line: no call at all (helpers inlined, no libm)
+    body = dumps[0].split("<tst_law_eval>:\n", 1)[1].split("\n\n", 1)[0]
+    assert "bl\t" not in body   # straight-line: no call at all (helpers inlined, no libm)
+    # the CasADi-convention entry only forwards to it
+    assert dumps[0].split("<tst_law>:\n", 1)[1].split("\n\n", 1)[0].count("bl\t") == 1
 
 
 def test_regeneration_is_byte_identical(tmp_path):
@@ -185,3 +188,55 @@ def test_header_carries_the_calling_contract(every_op):
     for macro, value in (("SZ_ARG", 3), ("SZ_RES", 2), ("SZ_IW", 0), ("SZ_W", 0)):
         assert f"#define tst_law_{macro} {value}" in h
     assert "int tst_law_checkout(void);" in h and "extern float tst_law_constants[" in h
+
+
+def test_an_angle_from_another_angles_sincos_is_printed_after_it(tmp_path):
+    """sin(0.5 cos q1 + q2) needs cos q1 first: the sincos blocks follow the angles' dependencies."""
+    def body(x, r, z):
+        return [ca.sin(0.5 * ca.cos(x[0]) + x[1]) * ca.sin(x[0]), ca.cos(ca.acos(0.3 * ca.sin(x[1])))], [z[0]]
+
+    fn = _function("tst_law", 2, 1, body)
+    c_path, _ = casadi_c.generate(fn, str(tmp_path))
+    so = tmp_path / "libdep.so"
+    subprocess.run(["gcc", *STRICT, "-fPIC", "-shared", c_path, "-o", str(so), "-lm"], check=True,
+                   capture_output=True, text=True)
+    lib = ctypes.CDLL(str(so))
+    assert casadi_c.operation_counts(fn)["sincos"] == 4
+    for x, r, z in _samples(5):
+        x, z = x[:2], z
+        f32 = [np.float32(a).astype(float) for a in (x, r, z)]
+        u, _ = _call(lib, fn, x, r, z)
+        u_ref = np.array(fn(*f32)[0], dtype=float).ravel()
+        np.testing.assert_allclose(u, u_ref, rtol=0, atol=fn.n_instructions() * EPS32)
+
+
+def test_nonfinite_reaching_inputs_follow_the_ieee_rules():
+    """Through +, -, x, a numerator, sqrt, |.|, sin/cos a NaN or Inf always arrives; through a denominator,
+    a min/max or a select it may not, and an unused or multiplied-by-0 input never does."""
+    def body(x, r, z):
+        return [x[0] * x[1] - ca.sqrt(ca.fabs(x[2])), ca.sin(r[0]) + 1.0 / x[3], ca.fmin(x[4], 2.0) + 0.0 * x[5]], [z[0]]
+
+    fn = _function("nf_law", 7, 1, body)
+    got = casadi_c.nonfinite_reaching_inputs(fn)
+    assert got == {(0, 0), (0, 1), (0, 2), (1, 0), (2, 0)}
+    # and the printed law does what the set says, in float32
+    import tempfile
+    with tempfile.TemporaryDirectory() as tmp:
+        c_path, _ = casadi_c.generate(fn, tmp)
+        so = f"{tmp}/libnf.so"
+        subprocess.run(["gcc", *STRICT, "-fPIC", "-shared", c_path, "-o", so, "-lm"], check=True,
+                       capture_output=True, text=True)
+        lib = ctypes.CDLL(so)
+        base = [np.array([0.5, -1.5, 2.0, 4.0, 1.0, 3.0, 0.25]), np.array([0.3, 0.0]), np.array([0.1])]
+        for arg, n in ((0, 7), (1, 2), (2, 1)):
+            for e in range(n):
+                for bad in (np.nan, np.inf, -np.inf):
+                    ins = [a.copy() for a in base]
+                    ins[arg][e] = bad
+                    f = ctypes.POINTER(ctypes.c_float)
+                    a32 = [np.ascontiguousarray(a, dtype=np.float32) for a in ins]
+                    outs = [np.zeros(fn.nnz_out(i), dtype=np.float32) for i in range(fn.n_out())]
+                    lib.nf_law((f * 3)(*(a.ctypes.data_as(f) for a in a32)),
+                               (f * 2)(*(o.ctypes.data_as(f) for o in outs)), None, None, 0)
+                    if (arg, e) in got:
+                        assert not np.all(np.isfinite(np.r_[outs[0], outs[1]])), (arg, e, bad, outs)
