@@ -454,9 +454,10 @@ def test_budget_present_and_consistent(which, request):
     assert b["cycles_per_step_low"] <= b["cycles_per_step"]
     assert b["load_pct"] == pytest.approx(100 * b["cycles_per_step"] / 120_000, abs=1e-3)
     assert b["flash_wait_states"] == 5
-    # The stack path of the step goes through the law and its trig.
+    # The deepest stack path of the tick goes through the controller's step (then its law or its
+    # out-of-line checks, whichever is deeper).
     path = b["stack"]["levels"]["priority0"]["path"]
-    assert path[:2] == [f"{P}_systick_handler", f"{P}_loop_step"] and f"{P}_law" in path
+    assert path[:2] == [f"{P}_systick_handler", f"{P}_loop_step"] and f"{P}_step" in path
     if which == "boarded":
         assert b["stack"]["levels"]["nmi"]["root"] == f"{P}_nmi_handler"
         assert "ADC conversions (2 x 1 us)" in b["cycle_model"]

@@ -465,7 +465,7 @@ def firmware_budget(art, spec, traj_c, traj_m) -> tuple[dict | str, list]:
     b = budget_mod.compute(art.out_dir, art.prefix, samples=samples)
     missed = budget_mod.misses(b)
     figures = (f"stack {b['stack_bytes']} B, flash {b['flash_bytes']} B, SRAM {b['sram_bytes']} B, "
-               f"{b['cycles_per_step']:.0f} cycles per step (high estimate) = {b['load_pct']:.3g} % of the period"
+               f"{b['cycles_per_step']:.0f} cycles per step (codegen.cycles) = {b['load_pct']:.3g} % of the period"
                + ("; MISSED: " + "; ".join(missed) if missed else "; every budget met"))
     return b, [Check("budget", not missed, figures)]
 

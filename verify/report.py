@@ -425,7 +425,7 @@ def write_report(out_dir: Path, *, name: str, title: str, design, law, scenario,
                   f"| stack (worst call path, ISR and exceptions included) | {b['stack_bytes']} B | {lim['stack_bytes']} B |",
                   f"| flash | {b['flash_bytes']} B | {lim['flash_bytes']} B |",
                   f"| SRAM (static) | {b['sram_bytes']} B | {lim['sram_bytes']} B |",
-                  f"| cycles per step (high estimate; low {b['cycles_per_step_low']}) | {b['cycles_per_step']} | "
+                  f"| cycles per step (5 flash wait states; {b['cycles_per_step_low']} at 0) | {b['cycles_per_step']} | "
                   f"{lim['cycles_per_step']} |",
                   f"| share of the period | {b['load_pct']:.3g} % | {lim['load_pct']:g} % |", "",
                   f"Cycle model: {b['cycle_model']}. No open emulator is cycle-accurate: the cycles are an "
