@@ -34,11 +34,19 @@ from codegen.board import STATUS_DRIVERS_OFF, STATUS_SENSOR_FAULT  # noqa: F401
 
 
 class _PythonController:
-    """Wrapper semantics around a numpy ``(x, r, z) -> (u_raw, z_next)``."""
+    """Wrapper semantics around a numpy ``(x, r, z) -> (u_raw, z_next)``.
+
+    Called 50,000 times a run in the seed 003 designs: the checks are the
+    generated wrapper's, written with the fewest numpy calls (a method
+    ``.all()`` instead of ``np.all``, the clip as ``minimum(maximum(.))``,
+    which is what ``np.clip`` computes on the finite values it gets here).
+    """
 
     def __init__(self, law, fn):
         self.law = law
         self._fn = fn
+        self._u_min = np.asarray(law.u_min, dtype=float)
+        self._u_max = np.asarray(law.u_max, dtype=float)
         self.reset()
 
     def reset(self):
@@ -47,16 +55,16 @@ class _PythonController:
     def step(self, x, r):
         x = np.asarray(x, dtype=float)
         r = np.asarray(r, dtype=float)
-        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(r))):
+        if not (np.isfinite(x).all() and np.isfinite(r).all()):
             return self.law.u_safe.copy(), STATUS_NONFINITE_INPUT
         u_raw, z_next = self._fn(x, r, self.z)
         u_raw = np.asarray(u_raw, dtype=float).reshape(-1)
         z_next = np.asarray(z_next, dtype=float).reshape(-1)
-        if not (np.all(np.isfinite(u_raw)) and np.all(np.isfinite(z_next))):
+        if not (np.isfinite(u_raw).all() and np.isfinite(z_next).all()):
             return self.law.u_safe.copy(), STATUS_FAULT
-        u = self.law.saturate(u_raw)
+        u = np.minimum(np.maximum(u_raw, self._u_min), self._u_max)  # law.saturate, u_raw finite
         self.z = z_next
-        return u, (STATUS_SATURATED if np.any(u != u_raw) else STATUS_OK)
+        return u, (STATUS_SATURATED if (u != u_raw).any() else STATUS_OK)
 
 
 class NumpyController(_PythonController):
@@ -234,7 +242,7 @@ def _python_loop(scenario, controller, N: int) -> dict:
         if has_z:
             zs.append(np.array(controller.z, dtype=float))
         x = sim.step(x, u, t)
-        if not np.all(np.isfinite(x)):
+        if not np.isfinite(x).all():
             raise FloatingPointError(f"plant state became non-finite at t = {t + sim.period:.4f} s; "
                                      "the closed loop is unstable or the integrator step too large")
         xs.append(x)
@@ -258,8 +266,10 @@ def per_step_comparison(law, traj: Trajectory, law_step_c, *, max_samples: int |
         Run whose measured states and references are replayed.
     law_step_c : callable
         ``(x, r, z) -> (u, z_next)`` of the implementation under test, u
-        after saturation (e.g. :func:`host_step_from_state`). The
-        reference's u is saturated the same way before comparing.
+        after saturation (e.g. :func:`host_step_from_state`); with a
+        ``many(X, R, Z) -> (U, Z_next)`` method (rows are samples, each
+        started from its own z) the implementation is run on all samples
+        at once. The reference's u is saturated the same way before comparing.
 
     Returns
     -------
@@ -267,22 +277,32 @@ def per_step_comparison(law, traj: Trajectory, law_step_c, *, max_samples: int |
         ``max_abs_u``, ``max_rel_u`` (relative to max |u| limit),
         ``max_abs_z``, and the per-sample absolute u errors ``u_err``.
     """
-    z = np.array(law.z0, dtype=float)
     scale = float(np.max(np.maximum(np.abs(law.u_min), np.abs(law.u_max))))
     n = len(traj.t) if max_samples is None else min(max_samples, len(traj.t))
-    u_err, z_err = np.zeros(n), np.zeros(n)
+    Y, R = np.asarray(traj.y[:n], dtype=float), np.asarray(traj.r[:n], dtype=float)
+    # the reference first: it alone decides the z path both implementations start each sample from
+    u_ref, z_in, z_ref = np.zeros((n, law.nu)), np.zeros((n, law.nz)), np.zeros((n, law.nz))
+    u_lo, u_hi = np.asarray(law.u_min, dtype=float), np.asarray(law.u_max, dtype=float)
+    z = np.array(law.z0, dtype=float)
+    step = law.numpy_step
     shown = progress.bar(n, "per-step comparison")
     for k in range(n):
         if k % PROGRESS_EVERY == 0:
             shown.update(min(PROGRESS_EVERY, n - k))
-        x, r = traj.y[k], traj.r[k]
-        u_ref, z_ref = law.numpy_step(x, r, z)
-        u_ref = law.saturate(u_ref)
-        u_c, z_c = law_step_c(x, r, z)
-        u_err[k] = np.max(np.abs(np.asarray(u_c) - np.asarray(u_ref))) if law.nu else 0.0
-        z_err[k] = np.max(np.abs(np.asarray(z_c) - np.asarray(z_ref))) if law.nz else 0.0
-        z = np.asarray(z_ref, dtype=float)
+        u_k, z_next = step(Y[k], R[k], z)
+        z_in[k] = z
+        u_ref[k] = np.minimum(np.maximum(u_k, u_lo), u_hi)  # law.saturate (np.clip's arithmetic)
+        z = np.asarray(z_next, dtype=float).reshape(-1)
+        z_ref[k] = z
     shown.close()
+    if hasattr(law_step_c, "many"):
+        u_c, z_c = law_step_c.many(Y, R, z_in)
+    else:
+        u_c, z_c = np.zeros((n, law.nu)), np.zeros((n, law.nz))
+        for k in range(n):
+            u_c[k], z_c[k] = law_step_c(Y[k], R[k], z_in[k])
+    u_err = np.abs(np.asarray(u_c) - u_ref).max(axis=1) if (law.nu and n) else np.zeros(n)
+    z_err = np.abs(np.asarray(z_c) - z_ref).max(axis=1) if (law.nz and n) else np.zeros(n)
     return {"max_abs_u": float(u_err.max(initial=0.0)), "max_rel_u": float(u_err.max(initial=0.0) / scale),
             "max_abs_z": float(z_err.max(initial=0.0)), "u_scale": scale, "samples": n, "u_err": u_err}
 
@@ -366,20 +386,59 @@ def certificate_comparison(law, traj: Trajectory, certificate_c, *, status=True)
     return out
 
 
+class _HostStepFromState:
+    """``(x, r, z) -> (u, z_next)`` of a generated-C controller started from z (:func:`host_step_from_state`)."""
+
+    def __init__(self, controller):
+        self.controller = controller
+
+    def __call__(self, x, r, z):
+        c = self.controller
+        c.set_z(z)
+        u, _ = c.step(x, r)
+        return u, c.z
+
+    def many(self, X, R, Z) -> tuple[np.ndarray, np.ndarray]:
+        """Row k: ``self(X[k], R[k], Z[k])`` for every k, u and z_next as float64 arrays (n, nu), (n, nz).
+
+        The very calls of :meth:`__call__` (``set_z``, the generated
+        ``<prefix>_step`` through its C entry, z read back), on inputs rounded
+        to float32 once for the whole run (``as_float32``'s rounding) rather
+        than at each call: ~3 us a sample instead of ~35.
+        """
+        import ctypes
+
+        c = self.controller
+        n = len(X)
+        with np.errstate(over="ignore"):  # as codegen.host.as_float32: beyond float32 is +-Inf
+            X32, R32, Z32 = (np.ascontiguousarray(np.asarray(a, dtype=np.float64).reshape(n, -1), dtype="<f4")
+                             for a in (X, R, Z))
+        for a, m, what in ((X32, c.nx, "x"), (R32, c.nr, "r"), (Z32, c.nz, "z")):
+            if a.shape != (n, m):
+                raise ValueError(f"{what} rows must have {m} entries, got shape {a.shape}")
+        U32 = np.zeros((n, c.nu), dtype="<f4")
+        Zn = np.zeros((n, c.nz))
+        step_addr, state = c.c_entry()
+        call = ctypes.CFUNCTYPE(ctypes.c_uint, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p,
+                                ctypes.c_void_p)(step_addr)
+        xa, ra, ua = X32.ctypes.data, R32.ctypes.data, U32.ctypes.data
+        sx, sr, su = 4 * c.nx, 4 * c.nr, 4 * c.nu
+        for k in range(n):
+            c.set_z(Z32[k])
+            call(state, xa + k * sx, (ra + k * sr) if c.nr else None, ua + k * su)
+            Zn[k] = c.z
+        return U32.astype(np.float64), Zn
+
+
 def host_step_from_state(controller):
     """``(x, r, z) -> (u, z_next)`` of a generated-C controller started from z.
 
     Sets the C state's z (``HostController.set_z``), runs one wrapper step
     and reads z back: the per-step comparison feeds identical inputs to the
-    C code and to the reference.
+    C code and to the reference. Its ``many(X, R, Z)`` does the same on
+    every row at once (:func:`per_step_comparison` uses it).
     """
-
-    def step(x, r, z):
-        controller.set_z(z)
-        u, _ = controller.step(x, r)
-        return u, controller.z
-
-    return step
+    return _HostStepFromState(controller)
 
 
 def float32_ulp_distance(a, b) -> np.ndarray:

@@ -126,6 +126,7 @@ from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
+from scipy.linalg.lapack import dgesdd as _dgesdd
 
 from synth.errors import DesignError
 from synth.options import RATE_HZ, Option, OptionError, Schema
@@ -678,14 +679,29 @@ def law(design: BLFDesign):
 
 
 def _numpy_certificate(d: BLFDesign):
-    """The barrier margin in numpy (:func:`barrier_margin` of Delta = x - r[:2n])."""
+    """The barrier margin in numpy (:func:`barrier_margin` of Delta = x - r[:2n]).
+
+    One sample's quadratic form written out (``barrier_margin`` takes rows of
+    samples through ``einsum``, five times the cost of a call here; the
+    certificate comparison calls this at every sample of a run).
+    """
     n = d.n
+    P, den = d.P, 4.0 * d.x_plus
 
     def margin(x, r, z):
         delta = np.asarray(x, float) - np.asarray(r, float)[:2 * n]
-        return float(barrier_margin(d, delta)[0])
+        return float(1.0 - (math.pi * (delta @ P @ delta) / den) / (math.pi / 2.0))
 
     return margin
+
+
+def _svd(A):
+    """``numpy.linalg.svd(A, full_matrices=False)`` through LAPACK's dgesdd directly (the routine numpy
+    calls; half the call overhead, which counts at 50,000 calls a run); LinAlgError as numpy's."""
+    U, sv, Vt, info = _dgesdd(A, compute_uv=1, full_matrices=0)
+    if info != 0:
+        raise np.linalg.LinAlgError("SVD did not converge" if info > 0 else f"dgesdd: argument {-info} invalid")
+    return U, sv, Vt
 
 
 def _numpy_step(d: BLFDesign):
@@ -693,27 +709,31 @@ def _numpy_step(d: BLFDesign):
 
     Uses Pinocchio for M, the SVD for the matrix powers of K~'K~, and the
     projection onto S of the data term; independent of the CasADi step.
+    Everything that does not depend on (x, r, z) is computed once here (the
+    step runs 50,000 times a seed 003 run).
     """
     from plants.reference import PinocchioDynamics
 
     dyn = PinocchioDynamics(d.plant)
     n = d.n
-    B = d.B
     Kstar = d.K_star
+    P = d.P
+    BtP = d.B.T @ d.P
+    rows = np.arange(n)
+    cols_q, cols_v = rows, n + rows                # the diagonals of the K_q and K_v blocks
+    z_den = 4.0 * d.x_plus
+    gain = d.p * math.pi / (2.0 * d.x_plus)        # p pi / (2 x+) of the data term
+    # K~ (K~'K~)^s on the range of K~'K~ is U S^(1+2s) V' (K~ = U S V'), s = -1/p and +1/p
+    e_lo, e_hi = 1.0 - 2.0 / d.p, 1.0 + 2.0 / d.p
+    c1, c2, den = d.c1, d.c2, 2.0 * d.lam
+    K = np.zeros((n, 2 * n))                       # K(z): rewritten at each call, only its two diagonals
 
-    BtP = B.T @ d.P
-    diag_q = (np.arange(n), np.arange(n))          # the diagonal of the K_q block
-    diag_v = (np.arange(n), n + np.arange(n))      # the diagonal of the K_v block
-
-    def mat_of(zv):
-        K = np.zeros((n, 2 * n))
-        K[diag_q], K[diag_v] = zv[:n], zv[n:]
-        return K
-
-    def powered(U, sv, Vt, s):
-        # K~ (K~'K~)^s on the range of K~'K~: U S^(1+2s) V' (K~ = U S V')
-        with np.errstate(divide="ignore"):
-            w = np.where(sv > 0, sv ** (1.0 + 2.0 * s), 0.0)
+    def powered(U, sv, Vt, e):
+        if e > 0:  # 0^e = 0: the singular values of the null space give 0 as they should
+            return (U * sv ** e) @ Vt
+        w = np.zeros_like(sv)
+        pos = sv > 0
+        w[pos] = sv[pos] ** e
         return (U * w) @ Vt
 
     def numpy_step(x, r, z):
@@ -721,18 +741,17 @@ def _numpy_step(d: BLFDesign):
         r = np.asarray(r, float)
         z = np.asarray(z, float)
         delta = x - r[:2 * n]
-        K = mat_of(z)
+        K[rows, cols_q] = z[:n]
+        K[rows, cols_v] = z[n:]
         u = dyn.M(x[:n]) @ (K @ delta)
-        zb = min(math.pi * delta @ d.P @ delta / (4.0 * d.x_plus), d.z_clip)
+        zb = min(math.pi * delta @ P @ delta / z_den, d.z_clip)
         t = math.tan(zb)
         Gam = t ** (d.p - 1.0) + t ** (d.p + 1.0)
-        Kt = K - Kstar
-        U, sv, Vt = np.linalg.svd(Kt, full_matrices=False)
-        data = d.p * math.pi / (2.0 * d.x_plus) * Gam * np.outer(BtP @ delta, delta)  # B'P Delta Delta'
-        Kdot_full = -(d.c1 * powered(U, sv, Vt, -1.0 / d.p) + d.c2 * powered(U, sv, Vt, 1.0 / d.p)
-                      + data) / (2.0 * d.lam)
+        U, sv, Vt = _svd(K - Kstar)
+        data = gain * Gam * np.outer(BtP @ delta, delta)  # B'P Delta Delta'
+        Kdot_full = -(c1 * powered(U, sv, Vt, e_lo) + c2 * powered(U, sv, Vt, e_hi) + data) / den
         # the projection onto S keeps the two blocks' diagonals: z's coordinates of it
-        z_dot = np.concatenate([Kdot_full[diag_q], Kdot_full[diag_v]])
+        z_dot = np.concatenate([Kdot_full[rows, cols_q], Kdot_full[rows, cols_v]])
         return u, z + d.period * z_dot
 
     return numpy_step
