@@ -21,12 +21,18 @@ class PinocchioDynamics:
     def __init__(self, plant):
         self.model = plant.pin_model
         self.data = self.model.createData()
-        self._lower = np.tril_indices(self.model.nv, -1)
+        nv = self.model.nv
+        lower = np.tril_indices(nv, -1)
+        # flat positions of the strict lower triangle and of their mirror images: one gather and one
+        # scatter on the flat matrix (M is called 50,000 times a seed 003 run)
+        self._lower_flat = np.ravel_multi_index(lower, (nv, nv))
+        self._upper_flat = np.ravel_multi_index((lower[1], lower[0]), (nv, nv))
 
     def M(self, q):
         """Mass matrix (crba fills the upper triangle; mirrored into the lower one)."""
         M = np.array(pin.crba(self.model, self.data, np.asarray(q, dtype=float)))
-        M[self._lower] = M.T[self._lower]
+        flat = M.reshape(-1)  # a view: M is a fresh C-ordered copy
+        flat[self._lower_flat] = flat[self._upper_flat]
         return M
 
     def C(self, q, v):

@@ -189,15 +189,21 @@ def law(design: PIDDesign):
         zdot = e + (us - u) / ca.DM(d.Ki * d.Tt)
     step = make_step("pid", x, r, z, u, z + d.period * zdot)
 
+    Kp, Ki, Kd, T = d.Kp, d.Ki, d.Kd, d.period
+    KiTt = d.Ki * d.Tt
+    u_min, u_max = np.asarray(d.u_min, float), np.asarray(d.u_max, float)
+
     def numpy_step(xv, rv, zv):
-        xv, rv, zv = (np.asarray(a, float) for a in (xv, rv, zv))
+        # one line of numpy per term, constants bound once (50,000 calls a seed 003 run)
+        xv, rv, zv = np.asarray(xv, float), np.asarray(rv, float), np.asarray(zv, float)
         ev = rv[:n] - xv[:n]
         edv = rv[n:2 * n] - xv[n:]
-        uv = d.Kp * ev + d.Ki * zv + d.Kd * edv
+        uv = Kp * ev + Ki * zv + Kd * edv
         zd = ev
         if d.anti_windup:
-            zd = ev + (np.clip(uv, d.u_min, d.u_max) - uv) / (d.Ki * d.Tt)
-        return uv, zv + d.period * zd
+            # np.clip(uv, u_min, u_max), as minimum(maximum(.)): the same values (NaN stays NaN)
+            zd = ev + (np.minimum(np.maximum(uv, u_min), u_max) - uv) / KiTt
+        return uv, zv + T * zd
 
     names = d.plant.joint_names
     z_min, z_max = _z_range(d)
