@@ -331,7 +331,8 @@ def certificate_comparison(law, traj: Trajectory, certificate_c, *, status=True)
         The generated-C run.
     certificate_c : callable
         ``(x, r, z) -> margin`` of the implementation under test
-        (``HostController.certificate``).
+        (``HostController.certificate``, or :func:`host_certificate`, whose
+        ``many(X, R, Z)`` gives the margins of all rows at once).
     status : bool
         Count the status bits (False for a run of another controller).
 
@@ -348,12 +349,15 @@ def certificate_comparison(law, traj: Trajectory, certificate_c, *, status=True)
     """
     n = len(traj.t)
     nz = law.nz
-    m_np, m_c = np.zeros(n), np.zeros(n)
+    Z = np.asarray(traj.z[:n], dtype=float) if (nz and traj.z is not None) else np.zeros((n, nz))
+    m_np = np.zeros(n)
+    twin = law.numpy_certificate
     for k in range(n):
-        x, r = traj.y[k], traj.r[k]
-        z = traj.z[k] if (nz and traj.z is not None) else np.zeros(nz)
-        m_np[k] = float(law.numpy_certificate(x, r, z))
-        m_c[k] = float(certificate_c(x, r, z))
+        m_np[k] = float(twin(traj.y[k], traj.r[k], Z[k]))
+    if hasattr(certificate_c, "many"):
+        m_c = np.asarray(certificate_c.many(traj.y[:n], traj.r[:n], Z), dtype=float)
+    else:
+        m_c = np.array([float(certificate_c(traj.y[k], traj.r[k], Z[k])) for k in range(n)])
     with np.errstate(invalid="ignore", over="ignore"):
         diff = np.abs(m_c - m_np)
         rel = diff / (1.0 + np.abs(m_np))
@@ -428,6 +432,32 @@ class _HostStepFromState:
             call(state, xa + k * sx, (ra + k * sr) if c.nr else None, ua + k * su)
             Zn[k] = c.z
         return U32.astype(np.float64), Zn
+
+
+class _HostCertificate:
+    """``(x, r, z) -> margin`` of a generated-C controller's monitor (:func:`host_certificate`)."""
+
+    def __init__(self, controller):
+        self.controller = controller
+
+    def __call__(self, x, r, z):
+        return self.controller.certificate(x, r, z)
+
+    def many(self, X, R, Z) -> np.ndarray:
+        """Row k: ``self(X[k], R[k], Z[k])``, on rows rounded to float32 once (``as_float32``'s rounding,
+        which the call then passes bit for bit): ~9 us a sample instead of ~15."""
+        n = len(X)
+        with np.errstate(over="ignore"):  # as codegen.host.as_float32: beyond float32 is +-Inf
+            X32, R32, Z32 = (np.ascontiguousarray(np.asarray(a, dtype=np.float64).reshape(n, -1), dtype="<f4")
+                             for a in (X, R, Z))
+        cert = self.controller.certificate
+        return np.array([cert(X32[k], R32[k], Z32[k]) for k in range(n)], dtype=float)
+
+
+def host_certificate(controller):
+    """``(x, r, z) -> margin`` of a generated-C controller's certificate monitor, with ``many(X, R, Z)``
+    for :func:`certificate_comparison`."""
+    return _HostCertificate(controller)
 
 
 def host_step_from_state(controller):

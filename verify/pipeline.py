@@ -306,7 +306,11 @@ def certificate_gate(law, controller, traj_c) -> tuple[dict, list]:
         m = {"applies": False, "reason": "the law has no certificate", "status_bit_count": bits}
         return m, [Check("certificate", bits == 0, f"no certificate: OUTSIDE_CERTIFICATE set in {bits} samples "
                                                    "(must be 0)")]
-    m = certificate_comparison(law, traj_c, controller.certificate)
+    from .closed_loop import host_certificate  # (imported here: this function's own helper)
+
+    # the host build's monitor on the run's rows, rounded to float32 once (a duck-typed monitor as it is)
+    monitor = host_certificate(controller) if isinstance(controller, HostController) else controller.certificate
+    m = certificate_comparison(law, traj_c, monitor)
     return m, [Check("certificate", m["pass"],
                      f"C monitor vs numpy certificate over {m['samples']} samples: max |dm| / (1 + |m|) = "
                      f"{m['max_rel_diff']:.3g} (tolerance {m['tolerance']:g}); min margin {m['min_margin']:.4g} "
