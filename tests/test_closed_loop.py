@@ -20,6 +20,7 @@ from verify.closed_loop import (STATUS_FAULT, STATUS_NONFINITE_INPUT, STATUS_OK,
                                 Trajectory, certificate_comparison, host_certificate, host_step_from_state,
                                 per_step_comparison, simulate)
 from verify.pipeline import prepare
+from verify.tolerances import STEP_REL_F32
 
 #: the designs tested: a law with internal state and a certificate (BLF) and one without a certificate (PID)
 DESIGNS = ("biped6_blf", "biped6_pid")
@@ -67,6 +68,7 @@ def test_step_replay_on_all_rows_is_the_per_call_replay(built):
 
 
 def test_step_replay_refuses_rows_of_the_wrong_width(built):
+    """Rows that are not nx (nr, nz) wide are refused, as a single call refuses them."""
     st, host = built
     X, R, Z = _rows(st, np.random.default_rng(4), n=3)
     with pytest.raises(ValueError, match="x rows must have"):
@@ -83,7 +85,7 @@ def test_per_step_comparison_is_the_same_through_either_c_path(built):
     batched = per_step_comparison(law, traj, f)
     per_call = per_step_comparison(law, traj, lambda x, r, z: f(x, r, z))
     assert np.array_equal(batched.pop("u_err"), per_call.pop("u_err")) and batched == per_call
-    assert batched["samples"] == len(traj.t) > 0 and 0.0 < batched["max_rel_u"] < 1e-4
+    assert batched["samples"] == len(traj.t) > 0 and 0.0 < batched["max_rel_u"] <= STEP_REL_F32
 
 
 def test_per_step_comparison_fails_a_wrong_c_step(built):
@@ -102,7 +104,7 @@ def test_per_step_comparison_fails_a_wrong_c_step(built):
             return 1.01 * U, Zn
 
     m = per_step_comparison(law, simulate(st.scenario, host), Off())
-    assert m["max_rel_u"] > 1e-4
+    assert m["max_rel_u"] > STEP_REL_F32
 
 
 def test_certificate_replay_on_all_rows_is_the_per_call_replay(built):
