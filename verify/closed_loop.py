@@ -216,7 +216,7 @@ def simulate(scenario, controller, *, n_steps: int | None = None, loop: str = "a
     return Trajectory(
         t=t, x=x, y=run["y"], r=run["r"], u=run["u"], status=run["status"],
         desired=scenario.desireds(t),
-        output=np.array([np.asarray(scenario.output(xk), dtype=float) for xk in x[:N]]).reshape(N, -1),
+        output=scenario.outputs(x[:N]),
         disturbance=sim.disturbance_samples(t), period=sim.period, z=run["z"])
 
 

@@ -90,6 +90,9 @@ class Scenario:
         call per sample.
     output : callable
         ``output(x) -> y``: the plant output compared with ``desired``.
+    output_many : callable or None
+        ``output_many(xs) -> (len(xs), ny)``: ``output`` of every row of
+        ``xs`` at once; None: one call per sample.
     output_names : tuple of str
         Labels (with units) of y.
     disturbance : callable or None
@@ -137,6 +140,7 @@ class Scenario:
     notes: tuple = field(default_factory=tuple)
     reference_many: Callable | None = None
     desired_many: Callable | None = None
+    output_many: Callable | None = None
 
     def references(self, ts) -> np.ndarray:
         """r at the times ``ts``, shape (len(ts), nr)."""
@@ -151,6 +155,14 @@ class Scenario:
         if self.desired_many is not None:
             return np.asarray(self.desired_many(ts), dtype=float).reshape(ts.size, -1)
         return np.array([np.asarray(self.desired(t), dtype=float) for t in ts]).reshape(ts.size, -1)
+
+    def outputs(self, xs) -> np.ndarray:
+        """The plant output of every state row of ``xs``, shape (len(xs), ny)."""
+        xs = np.asarray(xs, dtype=float)
+        n = len(xs)
+        if self.output_many is not None:
+            return np.asarray(self.output_many(xs), dtype=float).reshape(n, -1)
+        return np.array([np.asarray(self.output(x), dtype=float) for x in xs]).reshape(n, -1)
 
     def n_steps(self) -> int:
         """Number of controller samples in the run."""

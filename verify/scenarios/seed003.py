@@ -148,6 +148,10 @@ def _joint_positions(n: int, x):
     return np.asarray(x)[:n]
 
 
+def _joint_positions_many(n: int, xs):
+    return np.asarray(xs)[:, :n]
+
+
 def scenario_notes(reference, rk4_step: float, substeps: int, period: float, q0_offset: float) -> tuple:
     """Report lines: the reference's notes and what this experiment chose."""
     return tuple(reference.notes) + (
@@ -197,6 +201,7 @@ def make(plant, law, design, *, reference, **options) -> Scenario:
         name="seed 003 gait tracking (suspended biped)", duration=duration, x0=x0, reference=reference.r,
         simulator=sim, desired=partial(_desired_q, reference), output=partial(_joint_positions, plant.nq),
         reference_many=reference.r_many, desired_many=reference.q_many,
+        output_many=partial(_joint_positions_many, plant.nq),
         output_names=tuple(f"{j} (rad)" for j in plant.joint_names),
         extra_metrics=partial(extra_metrics, **parts),
         extra_plots=partial(extra_plots, **parts),
