@@ -704,6 +704,13 @@ def _svd(A):
     return U, sv, Vt
 
 
+def _block_diagonals(K):
+    """Views of the diagonals of the two n x n blocks of a C-ordered n x 2n matrix (K_q's and K_v's)."""
+    n = K.shape[0]
+    flat = K.reshape(-1)  # a view for a C-contiguous K
+    return flat[0:n * (2 * n + 1):2 * n + 1], flat[n:n + n * (2 * n + 1):2 * n + 1]
+
+
 def _numpy_step(d: BLFDesign):
     """The law's independent numpy step, written with the full matrix form of (12).
 
@@ -719,14 +726,13 @@ def _numpy_step(d: BLFDesign):
     Kstar = d.K_star
     P = d.P
     BtP = d.B.T @ d.P
-    rows = np.arange(n)
-    cols_q, cols_v = rows, n + rows                # the diagonals of the K_q and K_v blocks
     z_den = 4.0 * d.x_plus
     gain = d.p * math.pi / (2.0 * d.x_plus)        # p pi / (2 x+) of the data term
     # K~ (K~'K~)^s on the range of K~'K~ is U S^(1+2s) V' (K~ = U S V'), s = -1/p and +1/p
     e_lo, e_hi = 1.0 - 2.0 / d.p, 1.0 + 2.0 / d.p
     c1, c2, den = d.c1, d.c2, 2.0 * d.lam
     K = np.zeros((n, 2 * n))                       # K(z): rewritten at each call, only its two diagonals
+    K_q, K_v = _block_diagonals(K)
 
     def powered(U, sv, Vt, e):
         if e > 0:  # 0^e = 0: the singular values of the null space give 0 as they should
@@ -741,18 +747,18 @@ def _numpy_step(d: BLFDesign):
         r = np.asarray(r, float)
         z = np.asarray(z, float)
         delta = x - r[:2 * n]
-        K[rows, cols_q] = z[:n]
-        K[rows, cols_v] = z[n:]
+        K_q[:] = z[:n]
+        K_v[:] = z[n:]
         u = dyn.M(x[:n]) @ (K @ delta)
         zb = min(math.pi * delta @ P @ delta / z_den, d.z_clip)
         t = math.tan(zb)
         Gam = t ** (d.p - 1.0) + t ** (d.p + 1.0)
         U, sv, Vt = _svd(K - Kstar)
-        data = gain * Gam * np.outer(BtP @ delta, delta)  # B'P Delta Delta'
+        data = gain * Gam * ((BtP @ delta)[:, None] * delta[None, :])  # B'P Delta Delta' (np.outer's product)
         Kdot_full = -(c1 * powered(U, sv, Vt, e_lo) + c2 * powered(U, sv, Vt, e_hi) + data) / den
         # the projection onto S keeps the two blocks' diagonals: z's coordinates of it
-        z_dot = np.concatenate([Kdot_full[rows, cols_q], Kdot_full[rows, cols_v]])
-        return u, z + d.period * z_dot
+        dq, dv = _block_diagonals(Kdot_full)
+        return u, z + d.period * np.concatenate([dq, dv])
 
     return numpy_step
 
