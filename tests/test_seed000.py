@@ -160,6 +160,24 @@ def test_section6_variant_figures_show_the_step_leaving_the_range(arm3):
     assert any(line.startswith("| ramp 1 |") for line in lines)
 
 
+def test_internal_state_peak_reads_the_numpy_run_as_the_replay_computes_it(arm3):
+    """The z windup from a numpy run's own z record equals the replay's, to the bit; a record that is not the
+    numpy path (a C-like float32 z, a run with a held z) is replayed instead."""
+    from verify.closed_loop import STATUS_FAULT
+
+    design, law = _law(arm3, "hinf_block", C=[[0.0, 0.0], [0.0, 1.0]], D=[0.0, 1.0])
+    scen = seed000.make(arm3, law, design, reference=None, experiment="section6", duration=SHORT_S,
+                        steady_from=STEADY_FROM_S)
+    run = simulate(scen, NumpyController(law))
+    replayed = seed000.internal_state_peak(law, dataclasses.replace(run, z=None))
+    assert seed000._numpy_z_path(law, run) is run.z
+    assert seed000.internal_state_peak(law, run) == replayed
+    rounded = dataclasses.replace(run, z=run.z.astype(np.float32).astype(float))
+    assert seed000._numpy_z_path(law, rounded) is None
+    held = dataclasses.replace(run, status=np.where(np.arange(len(run.t)) == 3, STATUS_FAULT, run.status))
+    assert seed000._numpy_z_path(law, held) is None and seed000.internal_state_peak(law, held) == replayed
+
+
 def test_section5_takes_the_walking_reference_of_the_design_file():
     biped = plants.load("biped6")
     design, law = _law(biped, "hinf_block", C=[[0.0, 0.0], [0.0, 1.0]], D=[0.0, 1.0])

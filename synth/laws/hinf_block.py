@@ -468,21 +468,24 @@ def law(design: HinfBlockDesign) -> Law:
     step = make_step("hinf_block", x, r, z, tau, z_next)
 
     dyn = PinocchioDynamics(plant)
+    # the constant matrices of (12), (15), (16), (18), formed once (as printed: L0 + F0, L1 + F1 - I, ...)
+    A0, A1, A2 = L0 + F0, L1 + F1 - I, L1 + F1 - 2 * I
+    A1A1, dA0 = A1 @ A1, d * A0
 
     def numpy_step(x, r, z):
         """Eqs. (7), (12), (15), (16), (18) as printed, with an explicit M^-1."""
-        x, r, z = (np.asarray(a, dtype=float) for a in (x, r, z))
+        x, r, z = np.asarray(x, dtype=float), np.asarray(r, dtype=float), np.asarray(z, dtype=float)
         x1, x2, x1ref = x[:n], x[n:], r[:n]
         e01, e02 = z[:n], z[n:]
         e1 = x1 - x1ref
-        e2 = d * x2 - (L0 + F0) @ e01 - (L1 + F1 - I) @ e1
+        e2 = d * x2 - A0 @ e01 - A1 @ e1
         M = dyn.M(x1)
         Minv = np.linalg.inv(M)
-        Cm = dyn.C(x1, x2)
+        dMC = d * Minv @ dyn.C(x1, x2)               # delta M^-1 C, in three terms of g
         G = dyn.g(x1)
-        g = (-(d * Minv @ Cm + (L1 + F1 - I)) @ (L0 + F0) @ e01
-             - (d * Minv @ Cm @ (L1 + F1 - I) + d * (L0 + F0) + (L1 + F1 - I) @ (L1 + F1 - I)) @ e1
-             - (d * Minv @ Cm + (L1 + F1 - 2 * I)) @ e2
+        g = (-(dMC + A1) @ A0 @ e01
+             - (dMC @ A1 + dA0 + A1A1) @ e1
+             - (dMC + A2) @ e2
              - d**2 * Minv @ G)
         v2 = F20 @ e02 + F21 @ e2
         tau = M @ (-g + L2 @ e02 + L3 @ e2 + v2) / d**2

@@ -45,6 +45,7 @@ from synth.options import REQUIRED, Option, OptionError, Schema
 from synth.references.joint_space import min_jerk
 from synth.solvers import game_riccati
 
+from ..closed_loop import STATUS_FAULT, STATUS_NONFINITE_INPUT
 from ..metrics import joint_limit_figures, mse_over_time, rise_time, running_mse, settling_time
 from ..plant_sim import RobotSimulator
 from .base import Scenario
@@ -381,16 +382,41 @@ def internal_state_peak(law, run) -> list | None:
     """max |z_i| / z_max_i along a run, z replayed with ``law.numpy_step`` on the run's (x, r) (None if nz = 0).
 
     Shows the windup of the law's integral states (seed 000's e01, e02)
-    against the range the family states for them.
+    against the range the family states for them. A run of the numpy
+    controller recorded that very z path (:func:`_numpy_z_path`): it is read
+    instead of computed a second time.
     """
     if law.nz == 0:
         return None
-    z = np.array(law.z0, float)
-    peak = np.abs(z)
-    for y, r in zip(run.y, run.r):
-        _, z = law.numpy_step(y, r, z)
-        peak = np.maximum(peak, np.abs(z))
+    zs = _numpy_z_path(law, run)
+    if zs is not None:
+        peak = np.abs(zs).max(axis=0)
+    else:
+        z = np.array(law.z0, float)
+        peak = np.abs(z)
+        for y, r in zip(run.y, run.r):
+            _, z = law.numpy_step(y, r, z)
+            peak = np.maximum(peak, np.abs(z))
     return (peak / np.asarray(law.z_max, float)).tolist()
+
+
+def _numpy_z_path(law, run):
+    """The run's z record when it is the numpy replay's z path, else None.
+
+    ``variant_metrics`` gets the variants' numpy-controller runs, whose
+    record is that path unless a sample held z (the wrapper holds it on
+    FAULT and NONFINITE_INPUT; the replay does not). Checked: the record
+    starts at z0 exactly and its last step is ``law.numpy_step``'s to the
+    bit (a C run's float32 z is not).
+    """
+    z = run.z
+    n = len(run.t)
+    if z is None or n == 0 or z.shape != (n + 1, law.nz) or not np.array_equal(z[0], law.z0):
+        return None
+    if np.any(np.asarray(run.status, dtype=int) & (STATUS_FAULT | STATUS_NONFINITE_INPUT)):
+        return None
+    _, z_last = law.numpy_step(run.y[n - 1], run.r[n - 1], z[n - 1])
+    return z if np.array_equal(np.asarray(z_last, float).reshape(-1), z[n]) else None
 
 
 def section6_variant_metrics(run, *, plant, law, band, steady_from) -> dict:
