@@ -291,10 +291,11 @@ def per_step_comparison(law, traj: Trajectory, law_step_c, *, max_samples: int |
             shown.update(min(PROGRESS_EVERY, n - k))
         u_k, z_next = step(Y[k], R[k], z)
         z_in[k] = z
-        u_ref[k] = np.minimum(np.maximum(u_k, u_lo), u_hi)  # law.saturate (np.clip's arithmetic)
+        u_ref[k] = u_k
         z = np.asarray(z_next, dtype=float).reshape(-1)
         z_ref[k] = z
     shown.close()
+    u_ref = np.minimum(np.maximum(u_ref, u_lo), u_hi)  # law.saturate of every row (np.clip's arithmetic)
     if hasattr(law_step_c, "many"):
         u_c, z_c = law_step_c.many(Y, R, z_in)
     else:
