@@ -1,4 +1,4 @@
-"""verify.closed_loop: the numpy wrapper, the per-step comparison and the C replays on all rows at once.
+"""verify.closed_loop: the numpy wrapper, the per-step comparison, the C replays on all rows at once, kept runs.
 
 The batched C paths (``host_step_from_state(...).many``,
 ``host_certificate(...).many``) must give, bit for bit, what one call per
@@ -6,7 +6,10 @@ sample gives (they only round the inputs to float32 once for the whole run);
 the per-step comparison must give the same figures through either path and
 still fail on a wrong C step; the numpy wrapper keeps the generated
 wrapper's semantics (non-finite input or output -> u_safe and the flag,
-saturation flagged, z advanced only on a good step).
+saturation flagged, z advanced only on a good step); a kept numpy run reads
+back bit for bit, under a key that is the same wherever the closed loop is
+the same and changes with what it depends on, and the compared run is read
+from it instead of computed.
 """
 
 import dataclasses
@@ -18,7 +21,7 @@ import codegen
 from codegen.host import HostController
 from verify.closed_loop import (STATUS_FAULT, STATUS_NONFINITE_INPUT, STATUS_OK, STATUS_SATURATED, NumpyController,
                                 Trajectory, certificate_comparison, host_certificate, host_step_from_state,
-                                per_step_comparison, simulate)
+                                load_numpy_run, numpy_run_key, per_step_comparison, simulate, store_numpy_run)
 from verify.pipeline import prepare
 from verify.tolerances import STEP_REL_F32
 
@@ -147,3 +150,73 @@ def test_numpy_wrapper_semantics(built):
     faulty = NumpyController(dataclasses.replace(law, numpy_step=lambda x, r, z: (np.full(law.nu, np.inf), z + 1)))
     u, s = faulty.step(X[0], R[0])
     assert s == STATUS_FAULT and np.array_equal(u, law.u_safe) and np.array_equal(faulty.z, z0)
+
+
+# ---------------------------------------------------------------------------
+# numpy runs kept for the designs that compare with a design
+# ---------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def seed003_pair():
+    """{stem: stages} of the two seed 003 designs, which compare with each other (short runs)."""
+    return {stem: prepare(f"designs/{stem}.toml", duration=0.05) for stem in DESIGNS}
+
+
+def _same_trajectory(a, b) -> bool:
+    return all(np.array_equal(getattr(a, f), getattr(b, f)) for f in
+               ("t", "x", "y", "r", "u", "status", "desired", "output", "disturbance", "z")) and a.period == b.period
+
+
+def test_a_kept_run_reads_back_as_the_run(seed003_pair, tmp_path):
+    """store then load gives the simulated Trajectory bit for bit; one file per design (the older replaced)."""
+    st = seed003_pair["biped6_pid"]
+    traj = simulate(st.scenario, NumpyController(st.law))
+    key = numpy_run_key(st.scenario, st.law, st.path.read_text())
+    store_numpy_run(tmp_path, "biped6_pid", "0" * 64, traj)
+    store_numpy_run(tmp_path, "biped6_pid", key, traj)
+    assert [p.name for p in tmp_path.iterdir()] == [f"biped6_pid.{key}.npz"]
+    assert _same_trajectory(load_numpy_run(tmp_path, "biped6_pid", key, st.scenario), traj)
+
+
+def test_the_key_is_the_same_in_the_comparing_design_and_changes_with_what_the_run_depends_on(seed003_pair):
+    """The PID law has one key in its own experiment and in the BLF design's (the same closed loop), another
+    with another design file text, another length or another start."""
+    blf, pid = seed003_pair["biped6_blf"], seed003_pair["biped6_pid"]
+    text = pid.path.read_text()
+    own = numpy_run_key(pid.scenario, pid.law, text)
+    assert numpy_run_key(blf.scenario, pid.law, text) == own
+    assert numpy_run_key(pid.scenario, pid.law, text + "# edited\n") != own
+    assert numpy_run_key(pid.scenario, blf.law, text) != own
+    shorter = dataclasses.replace(pid.scenario, duration=pid.scenario.duration / 2)
+    moved = dataclasses.replace(pid.scenario, x0=pid.scenario.x0 + 1e-12)
+    assert own not in (numpy_run_key(shorter, pid.law, text), numpy_run_key(moved, pid.law, text))
+
+
+def test_a_missing_broken_or_foreign_file_is_not_read(seed003_pair, tmp_path):
+    """No file, a file that is not an npz, a run of another length: None (the run is computed)."""
+    st = seed003_pair["biped6_pid"]
+    traj = simulate(st.scenario, NumpyController(st.law))
+    key = numpy_run_key(st.scenario, st.law, st.path.read_text())
+    assert load_numpy_run(tmp_path, "biped6_pid", key, st.scenario) is None
+    (tmp_path / f"biped6_pid.{key}.npz").write_bytes(b"not a zip file")
+    assert load_numpy_run(tmp_path, "biped6_pid", key, st.scenario) is None
+    store_numpy_run(tmp_path, "biped6_pid", key, dataclasses.replace(traj, x=traj.x[:-1]))
+    assert load_numpy_run(tmp_path, "biped6_pid", key, st.scenario) is None
+
+
+def test_the_compared_run_is_read_from_the_kept_one(seed003_pair, tmp_path, monkeypatch):
+    """compared_run with the PID design's kept run gives the run it computes, without running the loop."""
+    from verify import pipeline
+
+    blf, pid = seed003_pair["biped6_blf"], seed003_pair["biped6_pid"]
+    assert pipeline.compared_by_others(pid) and pipeline.compared_by_others(blf)
+    computed = pipeline.compared_run(blf, duration=0.05)
+    store_numpy_run(tmp_path, "biped6_pid", numpy_run_key(pid.scenario, pid.law, pid.path.read_text()),
+                    simulate(pid.scenario, NumpyController(pid.law)))
+
+    def no_loop(*args, **kwargs):
+        raise AssertionError("the compared run was computed, not read")
+
+    monkeypatch.setattr(pipeline, "simulate", no_loop)
+    read = pipeline.compared_run(blf, duration=0.05, run_cache=tmp_path)
+    assert read.design_name == "biped6_pid" and _same_trajectory(read.trajectory, computed.trajectory)

@@ -18,7 +18,13 @@ the internal state advances. The implementations:
 
 from __future__ import annotations
 
+import functools
+import hashlib
+import os
+import tempfile
+import zipfile
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -203,7 +209,6 @@ def simulate(scenario, controller, *, n_steps: int | None = None, loop: str = "a
         raise ValueError(f"loop must be 'auto', 'python' or 'compiled', got {loop!r}")
     sim = scenario.simulator
     N = scenario.n_steps() if n_steps is None else int(n_steps)
-    t = np.arange(N) * sim.period
     if loop == "compiled" and not compiled_loop.applies(scenario, controller):
         raise ValueError(f"the compiled loop runs a generated-C HostController or a FirmwareController (no "
                          f"glitches) against a RobotSimulator, not {type(controller).__name__} against "
@@ -212,6 +217,13 @@ def simulate(scenario, controller, *, n_steps: int | None = None, loop: str = "a
         run = compiled_loop.run(scenario, controller, N)
     else:
         run = _python_loop(scenario, controller, N)
+    return _trajectory(scenario, N, run)
+
+
+def _trajectory(scenario, N: int, run: dict) -> Trajectory:
+    """The :class:`Trajectory` of a run's arrays: the tracked signal, output and disturbance from the scenario."""
+    sim = scenario.simulator
+    t = np.arange(N) * sim.period
     x = run["x"]
     return Trajectory(
         t=t, x=x, y=run["y"], r=run["r"], u=run["u"], status=run["status"],
@@ -531,3 +543,112 @@ def processor_in_the_loop(target, traj: Trajectory, *, u_scale: float, max_sampl
             "status_mismatches": mismatches,
             "instructions_mean": float(np.mean(counts)) if n else 0.0,
             "instructions_max": int(max(counts, default=0)), "instructions_counted_samples": len(counts)}
+
+
+# ---------------------------------------------------------------------------
+# numpy runs kept for the design files that compare with a design
+# ---------------------------------------------------------------------------
+#
+# Seed 003's two designs compare with each other: the BLF build runs the PID's numpy step in its
+# experiment and the PID build the BLF's, the very runs each design's own build has just made (same
+# plant integrator, x0, r(t) and law): 4-6 s each at 50,000 samples. A design's own numpy run is kept
+# under a key of everything that run depends on, and a compared run with that key is read instead of
+# computed again. The own runs are always computed: only the compared one is read.
+
+#: the project's packages whose files (code and robot descriptions) are part of every run's key
+_KEY_PACKAGES = ("synth", "plants", "verify", "codegen")
+#: the libraries whose versions are part of every run's key
+_KEY_LIBRARIES = ("numpy", "scipy", "casadi", "pinocchio")
+
+
+@functools.lru_cache(maxsize=1)
+def _code_digest() -> bytes:
+    """sha256 of the packages' files (paths and bytes) and the libraries' versions: any edit changes it."""
+    import importlib
+    import sys
+
+    h = hashlib.sha256(sys.version.encode())
+    root = Path(__file__).resolve().parent.parent
+    for pkg in _KEY_PACKAGES:
+        for f in sorted((root / pkg).rglob("*")):
+            if f.is_file() and "__pycache__" not in f.parts:
+                h.update(str(f.relative_to(root)).encode() + b"\0" + f.read_bytes() + b"\0")
+    for lib in _KEY_LIBRARIES:
+        h.update(f"{lib} {importlib.import_module(lib).__version__}\0".encode())
+    return h.digest()
+
+
+def numpy_run_key(scenario, law, law_file_text: str) -> str | None:
+    """The key of ``simulate(scenario, NumpyController(law))``, or None for a run that is not kept.
+
+    Made of the code and libraries (:func:`_code_digest`), the design file
+    the law was built from (``law_file_text``) and its CasADi step (the
+    design's numbers), the law's limits and z0, and the experiment's plant
+    integrator (its CasADi function: plant, disturbance, substeps), period,
+    x0, length and every r(k). Runs against a
+    :class:`verify.plant_sim.RobotSimulator` only (the long ones).
+    """
+    from .plant_sim import RobotSimulator
+
+    sim = scenario.simulator
+    if not isinstance(sim, RobotSimulator):
+        return None
+    N = scenario.n_steps()
+    h = hashlib.sha256(_code_digest())
+    for text in (law_file_text, law.name, law.step.serialize(), sim.period_function.serialize(),
+                 repr((float(sim.period), int(sim.substeps), bool(sim.scaled_links), int(N)))):
+        h.update(text.encode() + b"\0")
+    for a in (sim.link_factors, scenario.x0, law.z0, law.u_min, law.u_max, law.u_safe,
+              scenario.references(np.arange(N) * sim.period)):
+        h.update(np.ascontiguousarray(a, dtype=float).tobytes() + b"\0")
+    return h.hexdigest()
+
+
+def _run_file(cache_dir: Path, name: str, key: str) -> Path:
+    return Path(cache_dir) / f"{name}.{key}.npz"
+
+
+def store_numpy_run(cache_dir, name: str, key: str | None, traj: Trajectory) -> None:
+    """Keep a design's numpy run under its key (:func:`numpy_run_key`), replacing the design's older one.
+
+    Written to a temporary file and renamed (a reader sees a whole file or
+    none); y and r are not stored (y = x[:N] against a RobotSimulator, r is
+    part of the key).
+    """
+    if key is None:
+        return
+    cache_dir = Path(cache_dir)
+    cache_dir.mkdir(parents=True, exist_ok=True)
+    final = _run_file(cache_dir, name, key)
+    fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=".tmp", dir=cache_dir)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            np.savez(fh, x=traj.x, u=traj.u, status=traj.status, **({} if traj.z is None else {"z": traj.z}))
+        os.replace(tmp, final)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    for old in cache_dir.glob(f"{name}.*.npz"):
+        if old != final and old.name.split(".")[0] == name:
+            old.unlink(missing_ok=True)
+
+
+def load_numpy_run(cache_dir, name: str, key: str | None, scenario) -> Trajectory | None:
+    """The numpy run kept under ``key`` as a :class:`Trajectory` of ``scenario``, or None (not kept, unreadable,
+    or not this run's shape)."""
+    if key is None:
+        return None
+    try:
+        with np.load(_run_file(cache_dir, name, key)) as f:
+            x, u, status = f["x"], f["u"], f["status"]
+            z = f["z"] if "z" in f.files else None
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
+        return None
+    N = scenario.n_steps()
+    nx = np.asarray(scenario.x0).size
+    if (x.shape != (N + 1, nx) or u.ndim != 2 or len(u) != N or status.shape != (N,)
+            or (z is not None and (z.ndim != 2 or len(z) != N + 1))):
+        return None
+    run = {"x": x, "y": x[:N].copy(), "r": scenario.references(np.arange(N) * scenario.simulator.period),
+           "u": u, "status": status.astype(int), "z": z}
+    return _trajectory(scenario, N, run)

@@ -43,7 +43,8 @@ from synth.options import OptionError
 
 from . import board as board_mod, design_file, firmware_loop, golden, progress, tolerances
 from .closed_loop import (STATUS_OUTSIDE_CERTIFICATE, FirmwareController, NumpyController, certificate_comparison,
-                          host_step_from_state, per_step_comparison, processor_in_the_loop, simulate)
+                          host_step_from_state, load_numpy_run, numpy_run_key, per_step_comparison,
+                          processor_in_the_loop, simulate, store_numpy_run)
 from .metrics import trajectory_agreement, tracking_metrics
 from .report import plot_firmware_loop, plot_measured_loop, plot_tracking, write_report
 from .scenarios import Check, Compared, scenario_module
@@ -219,21 +220,42 @@ def _json_safe(obj):
     return obj
 
 
-def compared_run(st: Stages, *, duration: float | None = None) -> Compared | None:
+#: where a build keeps its numpy run for the design files that compare with it (under the output root)
+NUMPY_RUNS_DIR = ".numpy_runs"
+
+
+def compared_by_others(st: Stages) -> bool:
+    """Whether another design file in this one's folder names it in ``compare_with`` (its numpy run is kept)."""
+    for other in st.path.parent.glob("*.toml"):
+        if other.stem == st.path.stem:
+            continue
+        try:
+            names = design_file.read(other).get("compare_with")
+        except (OSError, ValueError):  # a broken file fails its own build, not this one
+            continue
+        if st.path.stem in ([names] if isinstance(names, str) else (names or [])):
+            return True
+    return False
+
+
+def compared_run(st: Stages, *, duration: float | None = None, run_cache: Path | None = None) -> Compared | None:
     """The design named by ``compare_with``, built from its own file and run in this scenario.
 
     A list of names gives the first as the Compared and the rest, each built
-    and run the same way, as its ``others``.
+    and run the same way, as its ``others``. With ``run_cache``, a run the
+    compared design's own build kept there under the same key
+    (:func:`verify.closed_loop.numpy_run_key`: code, design file, integrator,
+    x0, r(k)) is read instead of computed again.
     """
     names = st.cfg.get("compare_with")
     if names is None:
         return None
     first, *rest = [names] if isinstance(names, str) else names
-    return replace(_compared_one(st, first, duration),
-                   others=tuple(_compared_one(st, other, duration) for other in rest))
+    return replace(_compared_one(st, first, duration, run_cache),
+                   others=tuple(_compared_one(st, other, duration, run_cache) for other in rest))
 
 
-def _compared_one(st: Stages, other: str, duration: float | None) -> Compared:
+def _compared_one(st: Stages, other: str, duration: float | None, run_cache: Path | None = None) -> Compared:
     opath = st.path.parent / f"{other}.toml"
     if not opath.is_file():
         raise design_file.DesignFileError(f"{st.path}: compare_with = {other!r}: no design file {opath}")
@@ -249,7 +271,10 @@ def _compared_one(st: Stages, other: str, duration: float | None) -> Compared:
         raise design_file.DesignFileError(
             f"{st.path}: compare_with = {other!r} runs at {1 / ost.law.period:g} Hz, this design at "
             f"{1 / st.law.period:g} Hz; the scenario holds one rate")
-    traj = simulate(st.scenario, NumpyController(ost.law))
+    key = numpy_run_key(st.scenario, ost.law, opath.read_text(encoding="utf-8")) if run_cache else None
+    traj = load_numpy_run(run_cache, other, key, st.scenario) if key else None
+    if traj is None:
+        traj = simulate(st.scenario, NumpyController(ost.law))
     return Compared(design_name=other, family=ost.cfg["law"]["family"], law=ost.law, design=ost.design,
                     trajectory=traj)
 
@@ -529,6 +554,10 @@ def build(design_path, out_root="build", *, duration: float | None = None, updat
                            board=spec)
         _fault_point("after_codegen")
         traj_np = simulate(scenario, NumpyController(law))
+        run_cache = out_root / NUMPY_RUNS_DIR
+        if compared_by_others(st):  # a design that compares with this one reads it instead of running it again
+            store_numpy_run(run_cache, name, numpy_run_key(scenario, law, st.path.read_text(encoding="utf-8")),
+                            traj_np)
         traj_c = simulate(scenario, HostController(art))
         per_step = per_step_comparison(law, traj_c, host_step_from_state(HostController(art)))
         per_step.pop("u_err")
@@ -543,7 +572,7 @@ def build(design_path, out_root="build", *, duration: float | None = None, updat
             pil["tolerance_eps_of_scale"] = tolerances.PIL_MAX_EPS_OF_SCALE
             pil["pass"] = bool(pil["max_eps_of_scale"] <= tolerances.PIL_MAX_EPS_OF_SCALE
                                and pil["status_mismatches"] == 0)
-        compared = compared_run(st, duration=duration)
+        compared = compared_run(st, duration=duration, run_cache=run_cache)
         scen_metrics = scenario.extra_metrics(runs, compared) if scenario.extra_metrics else {}
         checks = _codegen_checks(per_step, pil)
         certificate, cert_checks = certificate_gate(law, HostController(art), traj_c)
