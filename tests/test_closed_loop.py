@@ -220,3 +220,16 @@ def test_the_compared_run_is_read_from_the_kept_one(seed003_pair, tmp_path, monk
     monkeypatch.setattr(pipeline, "simulate", no_loop)
     read = pipeline.compared_run(blf, duration=0.05, run_cache=tmp_path)
     assert read.design_name == "biped6_pid" and _same_trajectory(read.trajectory, computed.trajectory)
+
+
+def test_a_killed_writer_leaves_nothing_behind(seed003_pair, tmp_path):
+    """The temporary file of a build killed while keeping its run is removed by the next one that keeps it."""
+    import subprocess
+
+    st = seed003_pair["biped6_pid"]
+    dead = subprocess.Popen(["true"])  # a process that has ended: its pid is free
+    dead.wait()
+    (tmp_path / f".biped6_pid.{dead.pid}.abc.tmp").write_bytes(b"half a run")
+    traj = simulate(st.scenario, NumpyController(st.law))
+    store_numpy_run(tmp_path, "biped6_pid", numpy_run_key(st.scenario, st.law, st.path.read_text()), traj)
+    assert not list(tmp_path.glob("*.tmp")) and len(list(tmp_path.glob("biped6_pid.*.npz"))) == 1

@@ -620,7 +620,8 @@ def store_numpy_run(cache_dir, name: str, key: str | None, traj: Trajectory) -> 
     cache_dir = Path(cache_dir)
     cache_dir.mkdir(parents=True, exist_ok=True)
     final = _run_file(cache_dir, name, key)
-    fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=".tmp", dir=cache_dir)
+    _remove_dead_writers(cache_dir, name)
+    fd, tmp = tempfile.mkstemp(prefix=f".{name}.{os.getpid()}.", suffix=".tmp", dir=cache_dir)
     try:
         with os.fdopen(fd, "wb") as fh:
             np.savez(fh, x=traj.x, u=traj.u, status=traj.status, **({} if traj.z is None else {"z": traj.z}))
@@ -631,6 +632,20 @@ def store_numpy_run(cache_dir, name: str, key: str | None, traj: Trajectory) -> 
     for old in cache_dir.glob(f"{name}.*.npz"):
         if old != final and old.name.split(".")[0] == name:
             old.unlink(missing_ok=True)
+
+
+def _remove_dead_writers(cache_dir: Path, name: str) -> None:
+    """Remove ``.<name>.<pid>.*.tmp`` files of processes no longer running (a build killed while writing)."""
+    for tmp in cache_dir.glob(f".{name}.*.tmp"):
+        pid = tmp.name[len(name) + 2:].split(".")[0]
+        if not pid.isdigit():
+            continue
+        try:
+            os.kill(int(pid), 0)
+        except ProcessLookupError:
+            tmp.unlink(missing_ok=True)
+        except PermissionError:  # alive, another user's
+            pass
 
 
 def load_numpy_run(cache_dir, name: str, key: str | None, scenario) -> Trajectory | None:
