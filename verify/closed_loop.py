@@ -18,7 +18,13 @@ the internal state advances. The implementations:
 
 from __future__ import annotations
 
+import functools
+import hashlib
+import os
+import tempfile
+import zipfile
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -34,11 +40,19 @@ from codegen.board import STATUS_DRIVERS_OFF, STATUS_SENSOR_FAULT  # noqa: F401
 
 
 class _PythonController:
-    """Wrapper semantics around a numpy ``(x, r, z) -> (u_raw, z_next)``."""
+    """Wrapper semantics around a numpy ``(x, r, z) -> (u_raw, z_next)``.
+
+    Called 50,000 times a run in the seed 003 designs: the checks are the
+    generated wrapper's, written with the fewest numpy calls (a method
+    ``.all()`` instead of ``np.all``, the clip as ``minimum(maximum(.))``,
+    which is what ``np.clip`` computes on the finite values it gets here).
+    """
 
     def __init__(self, law, fn):
         self.law = law
         self._fn = fn
+        self._u_min = np.asarray(law.u_min, dtype=float)
+        self._u_max = np.asarray(law.u_max, dtype=float)
         self.reset()
 
     def reset(self):
@@ -47,16 +61,16 @@ class _PythonController:
     def step(self, x, r):
         x = np.asarray(x, dtype=float)
         r = np.asarray(r, dtype=float)
-        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(r))):
+        if not (np.isfinite(x).all() and np.isfinite(r).all()):
             return self.law.u_safe.copy(), STATUS_NONFINITE_INPUT
         u_raw, z_next = self._fn(x, r, self.z)
         u_raw = np.asarray(u_raw, dtype=float).reshape(-1)
         z_next = np.asarray(z_next, dtype=float).reshape(-1)
-        if not (np.all(np.isfinite(u_raw)) and np.all(np.isfinite(z_next))):
+        if not (np.isfinite(u_raw).all() and np.isfinite(z_next).all()):
             return self.law.u_safe.copy(), STATUS_FAULT
-        u = self.law.saturate(u_raw)
+        u = np.minimum(np.maximum(u_raw, self._u_min), self._u_max)  # law.saturate, u_raw finite
         self.z = z_next
-        return u, (STATUS_SATURATED if np.any(u != u_raw) else STATUS_OK)
+        return u, (STATUS_SATURATED if (u != u_raw).any() else STATUS_OK)
 
 
 class NumpyController(_PythonController):
@@ -200,7 +214,6 @@ def simulate(scenario, controller, *, n_steps: int | None = None, loop: str = "a
         raise ValueError(f"loop must be 'auto', 'python' or 'compiled', got {loop!r}")
     sim = scenario.simulator
     N = scenario.n_steps() if n_steps is None else int(n_steps)
-    t = np.arange(N) * sim.period
     if loop == "compiled" and not compiled_loop.applies(scenario, controller):
         raise ValueError(f"the compiled loop runs a generated-C HostController or a FirmwareController (no "
                          f"glitches) against a RobotSimulator, not {type(controller).__name__} against "
@@ -209,11 +222,18 @@ def simulate(scenario, controller, *, n_steps: int | None = None, loop: str = "a
         run = compiled_loop.run(scenario, controller, N)
     else:
         run = _python_loop(scenario, controller, N)
+    return _trajectory(scenario, N, run)
+
+
+def _trajectory(scenario, N: int, run: dict) -> Trajectory:
+    """The :class:`Trajectory` of a run's arrays: the tracked signal, output and disturbance from the scenario."""
+    sim = scenario.simulator
+    t = np.arange(N) * sim.period
     x = run["x"]
     return Trajectory(
         t=t, x=x, y=run["y"], r=run["r"], u=run["u"], status=run["status"],
         desired=scenario.desireds(t),
-        output=np.array([np.asarray(scenario.output(xk), dtype=float) for xk in x[:N]]).reshape(N, -1),
+        output=scenario.outputs(x[:N]),
         disturbance=sim.disturbance_samples(t), period=sim.period, z=run["z"])
 
 
@@ -239,7 +259,7 @@ def _python_loop(scenario, controller, N: int) -> dict:
         if has_z:
             zs.append(np.array(controller.z, dtype=float))
         x = sim.step(x, u, t)
-        if not np.all(np.isfinite(x)):
+        if not np.isfinite(x).all():
             raise FloatingPointError(f"plant state became non-finite at t = {t + sim.period:.4f} s; "
                                      "the closed loop is unstable or the integrator step too large")
         xs.append(x)
@@ -263,8 +283,10 @@ def per_step_comparison(law, traj: Trajectory, law_step_c, *, max_samples: int |
         Run whose measured states and references are replayed.
     law_step_c : callable
         ``(x, r, z) -> (u, z_next)`` of the implementation under test, u
-        after saturation (e.g. :func:`host_step_from_state`). The
-        reference's u is saturated the same way before comparing.
+        after saturation (e.g. :func:`host_step_from_state`); with a
+        ``many(X, R, Z) -> (U, Z_next)`` method (rows are samples, each
+        started from its own z) the implementation is run on all samples
+        at once. The reference's u is saturated the same way before comparing.
 
     Returns
     -------
@@ -272,22 +294,33 @@ def per_step_comparison(law, traj: Trajectory, law_step_c, *, max_samples: int |
         ``max_abs_u``, ``max_rel_u`` (relative to max |u| limit),
         ``max_abs_z``, and the per-sample absolute u errors ``u_err``.
     """
-    z = np.array(law.z0, dtype=float)
     scale = float(np.max(np.maximum(np.abs(law.u_min), np.abs(law.u_max))))
     n = len(traj.t) if max_samples is None else min(max_samples, len(traj.t))
-    u_err, z_err = np.zeros(n), np.zeros(n)
+    Y, R = np.asarray(traj.y[:n], dtype=float), np.asarray(traj.r[:n], dtype=float)
+    # the reference first: it alone decides the z path both implementations start each sample from
+    u_ref, z_in, z_ref = np.zeros((n, law.nu)), np.zeros((n, law.nz)), np.zeros((n, law.nz))
+    u_lo, u_hi = np.asarray(law.u_min, dtype=float), np.asarray(law.u_max, dtype=float)
+    z = np.array(law.z0, dtype=float)
+    step = law.numpy_step
     shown = progress.bar(n, "per-step comparison")
     for k in range(n):
         if k % PROGRESS_EVERY == 0:
             shown.update(min(PROGRESS_EVERY, n - k))
-        x, r = traj.y[k], traj.r[k]
-        u_ref, z_ref = law.numpy_step(x, r, z)
-        u_ref = law.saturate(u_ref)
-        u_c, z_c = law_step_c(x, r, z)
-        u_err[k] = np.max(np.abs(np.asarray(u_c) - np.asarray(u_ref))) if law.nu else 0.0
-        z_err[k] = np.max(np.abs(np.asarray(z_c) - np.asarray(z_ref))) if law.nz else 0.0
-        z = np.asarray(z_ref, dtype=float)
+        u_k, z_next = step(Y[k], R[k], z)
+        z_in[k] = z
+        u_ref[k] = u_k
+        z = np.asarray(z_next, dtype=float).reshape(-1)
+        z_ref[k] = z
     shown.close()
+    u_ref = np.minimum(np.maximum(u_ref, u_lo), u_hi)  # law.saturate of every row (np.clip's arithmetic)
+    if hasattr(law_step_c, "many"):
+        u_c, z_c = law_step_c.many(Y, R, z_in)
+    else:
+        u_c, z_c = np.zeros((n, law.nu)), np.zeros((n, law.nz))
+        for k in range(n):
+            u_c[k], z_c[k] = law_step_c(Y[k], R[k], z_in[k])
+    u_err = np.abs(np.asarray(u_c) - u_ref).max(axis=1) if (law.nu and n) else np.zeros(n)
+    z_err = np.abs(np.asarray(z_c) - z_ref).max(axis=1) if (law.nz and n) else np.zeros(n)
     return {"max_abs_u": float(u_err.max(initial=0.0)), "max_rel_u": float(u_err.max(initial=0.0) / scale),
             "max_abs_z": float(z_err.max(initial=0.0)), "u_scale": scale, "samples": n, "u_err": u_err}
 
@@ -316,7 +349,8 @@ def certificate_comparison(law, traj: Trajectory, certificate_c, *, status=True)
         The generated-C run.
     certificate_c : callable
         ``(x, r, z) -> margin`` of the implementation under test
-        (``HostController.certificate``).
+        (``HostController.certificate``, or :func:`host_certificate`, whose
+        ``many(X, R, Z)`` gives the margins of all rows at once).
     status : bool
         Count the status bits (False for a run of another controller).
 
@@ -333,12 +367,15 @@ def certificate_comparison(law, traj: Trajectory, certificate_c, *, status=True)
     """
     n = len(traj.t)
     nz = law.nz
-    m_np, m_c = np.zeros(n), np.zeros(n)
+    Z = np.asarray(traj.z[:n], dtype=float) if (nz and traj.z is not None) else np.zeros((n, nz))
+    m_np = np.zeros(n)
+    twin = law.numpy_certificate
     for k in range(n):
-        x, r = traj.y[k], traj.r[k]
-        z = traj.z[k] if (nz and traj.z is not None) else np.zeros(nz)
-        m_np[k] = float(law.numpy_certificate(x, r, z))
-        m_c[k] = float(certificate_c(x, r, z))
+        m_np[k] = float(twin(traj.y[k], traj.r[k], Z[k]))
+    if hasattr(certificate_c, "many"):
+        m_c = np.asarray(certificate_c.many(traj.y[:n], traj.r[:n], Z), dtype=float)
+    else:
+        m_c = np.array([float(certificate_c(traj.y[k], traj.r[k], Z[k])) for k in range(n)])
     with np.errstate(invalid="ignore", over="ignore"):
         diff = np.abs(m_c - m_np)
         rel = diff / (1.0 + np.abs(m_np))
@@ -371,20 +408,85 @@ def certificate_comparison(law, traj: Trajectory, certificate_c, *, status=True)
     return out
 
 
+class _HostStepFromState:
+    """``(x, r, z) -> (u, z_next)`` of a generated-C controller started from z (:func:`host_step_from_state`)."""
+
+    def __init__(self, controller):
+        self.controller = controller
+
+    def __call__(self, x, r, z):
+        c = self.controller
+        c.set_z(z)
+        u, _ = c.step(x, r)
+        return u, c.z
+
+    def many(self, X, R, Z) -> tuple[np.ndarray, np.ndarray]:
+        """Row k: ``self(X[k], R[k], Z[k])`` for every k, u and z_next as float64 arrays (n, nu), (n, nz).
+
+        The very calls of :meth:`__call__` (``set_z``, the generated
+        ``<prefix>_step`` through its C entry, z read back), on inputs rounded
+        to float32 once for the whole run (``as_float32``'s rounding) rather
+        than at each call: ~3 us a sample instead of ~35.
+        """
+        import ctypes
+
+        c = self.controller
+        n = len(X)
+        with np.errstate(over="ignore"):  # as codegen.host.as_float32: beyond float32 is +-Inf
+            X32, R32, Z32 = (np.ascontiguousarray(np.asarray(a, dtype=np.float64).reshape(n, -1), dtype="<f4")
+                             for a in (X, R, Z))
+        for a, m, what in ((X32, c.nx, "x"), (R32, c.nr, "r"), (Z32, c.nz, "z")):
+            if a.shape != (n, m):
+                raise ValueError(f"{what} rows must have {m} entries, got shape {a.shape}")
+        U32 = np.zeros((n, c.nu), dtype="<f4")
+        Zn = np.zeros((n, c.nz))
+        step_addr, state = c.c_entry()
+        call = ctypes.CFUNCTYPE(ctypes.c_uint, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p,
+                                ctypes.c_void_p)(step_addr)
+        xa, ra, ua = X32.ctypes.data, R32.ctypes.data, U32.ctypes.data
+        sx, sr, su = 4 * c.nx, 4 * c.nr, 4 * c.nu
+        for k in range(n):
+            c.set_z(Z32[k])
+            call(state, xa + k * sx, (ra + k * sr) if c.nr else None, ua + k * su)
+            Zn[k] = c.z
+        return U32.astype(np.float64), Zn
+
+
+class _HostCertificate:
+    """``(x, r, z) -> margin`` of a generated-C controller's monitor (:func:`host_certificate`)."""
+
+    def __init__(self, controller):
+        self.controller = controller
+
+    def __call__(self, x, r, z):
+        return self.controller.certificate(x, r, z)
+
+    def many(self, X, R, Z) -> np.ndarray:
+        """Row k: ``self(X[k], R[k], Z[k])``, on rows rounded to float32 once (``as_float32``'s rounding,
+        which the call then passes bit for bit): ~9 us a sample instead of ~15."""
+        n = len(X)
+        with np.errstate(over="ignore"):  # as codegen.host.as_float32: beyond float32 is +-Inf
+            X32, R32, Z32 = (np.ascontiguousarray(np.asarray(a, dtype=np.float64).reshape(n, -1), dtype="<f4")
+                             for a in (X, R, Z))
+        cert = self.controller.certificate
+        return np.array([cert(X32[k], R32[k], Z32[k]) for k in range(n)], dtype=float)
+
+
+def host_certificate(controller):
+    """``(x, r, z) -> margin`` of a generated-C controller's certificate monitor, with ``many(X, R, Z)``
+    for :func:`certificate_comparison`."""
+    return _HostCertificate(controller)
+
+
 def host_step_from_state(controller):
     """``(x, r, z) -> (u, z_next)`` of a generated-C controller started from z.
 
     Sets the C state's z (``HostController.set_z``), runs one wrapper step
     and reads z back: the per-step comparison feeds identical inputs to the
-    C code and to the reference.
+    C code and to the reference. Its ``many(X, R, Z)`` does the same on
+    every row at once (:func:`per_step_comparison` uses it).
     """
-
-    def step(x, r, z):
-        controller.set_z(z)
-        u, _ = controller.step(x, r)
-        return u, controller.z
-
-    return step
+    return _HostStepFromState(controller)
 
 
 def float32_ulp_distance(a, b) -> np.ndarray:
@@ -446,3 +548,127 @@ def processor_in_the_loop(target, traj: Trajectory, *, u_scale: float, max_sampl
             "status_mismatches": mismatches,
             "instructions_mean": float(np.mean(counts)) if n else 0.0,
             "instructions_max": int(max(counts, default=0)), "instructions_counted_samples": len(counts)}
+
+
+# ---------------------------------------------------------------------------
+# numpy runs kept for the design files that compare with a design
+# ---------------------------------------------------------------------------
+#
+# Seed 003's two designs compare with each other: the BLF build runs the PID's numpy step in its
+# experiment and the PID build the BLF's, the very runs each design's own build has just made (same
+# plant integrator, x0, r(t) and law): 4-6 s each at 50,000 samples. A design's own numpy run is kept
+# under a key of everything that run depends on, and a compared run with that key is read instead of
+# computed again. The own runs are always computed: only the compared one is read.
+
+#: the project's packages whose files (code and robot descriptions) are part of every run's key
+_KEY_PACKAGES = ("synth", "plants", "verify", "codegen")
+#: the libraries whose versions are part of every run's key
+_KEY_LIBRARIES = ("numpy", "scipy", "casadi", "pinocchio")
+
+
+@functools.lru_cache(maxsize=1)
+def _code_digest() -> bytes:
+    """sha256 of the packages' files (paths and bytes) and the libraries' versions: any edit changes it."""
+    import importlib
+    import sys
+
+    h = hashlib.sha256(sys.version.encode())
+    root = Path(__file__).resolve().parent.parent
+    for pkg in _KEY_PACKAGES:
+        for f in sorted((root / pkg).rglob("*")):
+            if f.is_file() and "__pycache__" not in f.parts:
+                h.update(str(f.relative_to(root)).encode() + b"\0" + f.read_bytes() + b"\0")
+    for lib in _KEY_LIBRARIES:
+        h.update(f"{lib} {importlib.import_module(lib).__version__}\0".encode())
+    return h.digest()
+
+
+def numpy_run_key(scenario, law, law_file_text: str) -> str | None:
+    """The key of ``simulate(scenario, NumpyController(law))``, or None for a run that is not kept.
+
+    Made of the code and libraries (:func:`_code_digest`), the design file
+    the law was built from (``law_file_text``) and its CasADi step (the
+    design's numbers), the law's limits and z0, and the experiment's plant
+    integrator (its CasADi function: plant, disturbance, substeps), period,
+    x0, length and every r(k). Runs against a
+    :class:`verify.plant_sim.RobotSimulator` only (the long ones).
+    """
+    from .plant_sim import RobotSimulator
+
+    sim = scenario.simulator
+    if not isinstance(sim, RobotSimulator):
+        return None
+    N = scenario.n_steps()
+    h = hashlib.sha256(_code_digest())
+    for text in (law_file_text, law.name, law.step.serialize(), sim.period_function.serialize(),
+                 repr((float(sim.period), int(sim.substeps), bool(sim.scaled_links), int(N)))):
+        h.update(text.encode() + b"\0")
+    for a in (sim.link_factors, scenario.x0, law.z0, law.u_min, law.u_max, law.u_safe,
+              scenario.references(np.arange(N) * sim.period)):
+        h.update(np.ascontiguousarray(a, dtype=float).tobytes() + b"\0")
+    return h.hexdigest()
+
+
+def _run_file(cache_dir: Path, name: str, key: str) -> Path:
+    return Path(cache_dir) / f"{name}.{key}.npz"
+
+
+def store_numpy_run(cache_dir, name: str, key: str | None, traj: Trajectory) -> None:
+    """Keep a design's numpy run under its key (:func:`numpy_run_key`), replacing the design's older one.
+
+    Written to a temporary file and renamed (a reader sees a whole file or
+    none); y and r are not stored (y = x[:N] against a RobotSimulator, r is
+    part of the key).
+    """
+    if key is None:
+        return
+    cache_dir = Path(cache_dir)
+    cache_dir.mkdir(parents=True, exist_ok=True)
+    final = _run_file(cache_dir, name, key)
+    _remove_dead_writers(cache_dir, name)
+    fd, tmp = tempfile.mkstemp(prefix=f".{name}.{os.getpid()}.", suffix=".tmp", dir=cache_dir)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            np.savez(fh, x=traj.x, u=traj.u, status=traj.status, **({} if traj.z is None else {"z": traj.z}))
+        os.replace(tmp, final)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    for old in cache_dir.glob(f"{name}.*.npz"):
+        if old != final and old.name.split(".")[0] == name:
+            old.unlink(missing_ok=True)
+
+
+def _remove_dead_writers(cache_dir: Path, name: str) -> None:
+    """Remove ``.<name>.<pid>.*.tmp`` files of processes no longer running (a build killed while writing)."""
+    for tmp in cache_dir.glob(f".{name}.*.tmp"):
+        pid = tmp.name[len(name) + 2:].split(".")[0]
+        if not pid.isdigit():
+            continue
+        try:
+            os.kill(int(pid), 0)
+        except ProcessLookupError:
+            tmp.unlink(missing_ok=True)
+        except PermissionError:  # alive, another user's
+            pass
+
+
+def load_numpy_run(cache_dir, name: str, key: str | None, scenario) -> Trajectory | None:
+    """The numpy run kept under ``key`` as a :class:`Trajectory` of ``scenario``, or None (not kept, unreadable,
+    or not this run's shape)."""
+    if key is None:
+        return None
+    try:
+        with np.load(_run_file(cache_dir, name, key)) as f:
+            x, u, status = f["x"], f["u"], f["status"]
+            z = f["z"] if "z" in f.files else None
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
+        return None
+    N = scenario.n_steps()
+    nx = np.asarray(scenario.x0).size
+    if (x.shape != (N + 1, nx) or u.ndim != 2 or len(u) != N or status.shape != (N,)
+            or (z is not None and (z.ndim != 2 or len(z) != N + 1))):
+        return None
+    run = {"x": x, "y": x[:N].copy(), "r": scenario.references(np.arange(N) * scenario.simulator.period),
+           "u": u, "status": status.astype(int), "z": z}
+    return _trajectory(scenario, N, run)
