@@ -269,6 +269,9 @@ def test_closed_form_reference_on_the_board_matches_python(arm2, built):
     agree = board.reference_agreement(spec, hb.reference, arm2.scenario.reference)
     assert agree["pass"], agree
     assert agree["max_error_over_tolerance"] > 0  # float32 is not double: the comparison sees it
+    # r at every time at once (the pipeline's call) gives the same comparison
+    many = board.reference_agreement(spec, hb.reference, None, r_many=arm2.scenario.references)
+    assert many["max_abs_error"] == pytest.approx(agree["max_abs_error"], rel=1e-9, abs=1e-12)
     assert np.array_equal(hb.reference(10 ** 6), hb.reference(spec.reference.n_samples - 1))
     late = board.reference_agreement(spec, hb.reference, lambda t: arm2.scenario.reference(t + spec.period))
     assert not late["pass"]

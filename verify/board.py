@@ -304,7 +304,8 @@ REF_INT16_F32_REL = PERIODIC_MATCH_REL + 2.0 * EPS_F32
 REF_CLOSED_FORM_EPS = 64.0
 
 
-def reference_agreement(spec: cb.BoardSpec, board_reference, r, n_samples: int | None = None) -> dict:
+def reference_agreement(spec: cb.BoardSpec, board_reference, r, n_samples: int | None = None, *,
+                        r_many=None) -> dict:
     """r(k) of the board against the experiment's r(k T), at every sample.
 
     Parameters
@@ -316,6 +317,9 @@ def reference_agreement(spec: cb.BoardSpec, board_reference, r, n_samples: int |
         The experiment's ``r(t)`` (``Scenario.reference``).
     n_samples : int, optional
         Samples compared (default: the reference's own, ``spec.reference.n_samples``).
+    r_many : callable, optional
+        ``ts -> (len(ts), nr)``: the same r at many times at once (``Scenario.references``),
+        used instead of one call of ``r`` per sample.
 
     Returns
     -------
@@ -327,7 +331,10 @@ def reference_agreement(spec: cb.BoardSpec, board_reference, r, n_samples: int |
     ref = spec.reference
     n = ref.n_samples if n_samples is None else int(n_samples)
     ks = np.arange(n)
-    R = np.array([np.asarray(r(k / spec.rate_hz), float) for k in ks])
+    if r_many is not None:
+        R = np.asarray(r_many(ks / spec.rate_hz), float).reshape(n, -1)
+    else:
+        R = np.array([np.asarray(r(k / spec.rate_hz), float) for k in ks])
     B = np.array([board_reference(int(k)) for k in ks])
     err = np.abs(B - R)
     scale = np.maximum(np.abs(R).max(axis=0), np.finfo(float).tiny)

@@ -463,13 +463,18 @@ class _HostCertificate:
 
     def many(self, X, R, Z) -> np.ndarray:
         """Row k: ``self(X[k], R[k], Z[k])``, on rows rounded to float32 once (``as_float32``'s rounding,
-        which the call then passes bit for bit): ~9 us a sample instead of ~15."""
+        which the call then passes bit for bit) and passed to the monitor by address."""
         n = len(X)
         with np.errstate(over="ignore"):  # as codegen.host.as_float32: beyond float32 is +-Inf
             X32, R32, Z32 = (np.ascontiguousarray(np.asarray(a, dtype=np.float64).reshape(n, -1), dtype="<f4")
                              for a in (X, R, Z))
-        cert = self.controller.certificate
-        return np.array([cert(X32[k], R32[k], Z32[k]) for k in range(n)], dtype=float)
+        import ctypes
+
+        # the monitor called at its address on row addresses: no array conversion per call (~1 us a row)
+        vp = ctypes.c_void_p
+        cert = ctypes.CFUNCTYPE(ctypes.c_float, vp, vp, vp)(self.controller.certificate_entry())
+        rows = [(a.ctypes.data, a.strides[0] if a.shape[1] else 0) for a in (X32, R32, Z32)]
+        return np.array([cert(*(base + k * stride for base, stride in rows)) for k in range(n)], dtype=float)
 
 
 def host_certificate(controller):

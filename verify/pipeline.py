@@ -417,7 +417,7 @@ def measured_loop(st: Stages, art, spec, traj_c) -> tuple:
     traj = simulate(sc, ctrl)
     n_run = len(traj.t)
     ref = board_mod.reference_agreement(spec, hb.reference, sc.reference,
-                                        n_samples=min(n_run, spec.reference.n_samples))
+                                        n_samples=min(n_run, spec.reference.n_samples), r_many=sc.references)
     checks = [Check("board_reference", ref["pass"],
                     f"r(k) made on the board ({ref['kind']}) against the experiment's r(k T) at {ref['samples']} "
                     f"samples: worst error {ref['max_error_over_tolerance']:.3g} of its tolerance "

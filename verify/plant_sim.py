@@ -128,17 +128,17 @@ def _compiled_period(fun: ca.Function, cache_dir: Path, nx: int):
     import ctypes
 
     lib = ctypes.CDLL(str(compile_c(fun, cache_dir, extra_source=plant_c_source(fun, _PERIOD_ENTRY), tag="step")))
-    dp = ctypes.POINTER(ctypes.c_double)
+    vp = ctypes.c_void_p  # plain addresses: a data_as cast per argument costs more than the call
     call = lib.plant_period
     call.restype = ctypes.c_int
-    call.argtypes = [dp, dp, ctypes.c_double, dp, dp, ctypes.c_long]
+    call.argtypes = [vp, vp, ctypes.c_double, vp, vp, ctypes.c_long]
 
     def step(x, u, t, f=None):
         x = np.ascontiguousarray(x, dtype=float)
         u = np.ascontiguousarray(u, dtype=float)
-        fp = None if f is None else np.ascontiguousarray(f, dtype=float).ctypes.data_as(dp)
+        f = None if f is None else np.ascontiguousarray(f, dtype=float)
         out = np.empty(nx)
-        if call(x.ctypes.data_as(dp), u.ctypes.data_as(dp), float(t), fp, out.ctypes.data_as(dp), nx):
+        if call(x.ctypes.data, u.ctypes.data, float(t), None if f is None else f.ctypes.data, out.ctypes.data, nx):
             raise RuntimeError(f"the compiled plant integrator {fun.name()} failed at t = {t}")
         return out
 
