@@ -136,7 +136,11 @@ def failure_bound(failures: int, runs: int, delta: float) -> float:
 
 def validate(table: dict, *, has_board: bool, where: str) -> dict:
     """The ``[campaign]`` options, validated (an :class:`OptionError` names the key and the fix)."""
-    opt = OPTIONS.validate(dict(table))
+    try:
+        opt = OPTIONS.validate(dict(table))
+    except OptionError as exc:  # named with the design file and the table
+        msg = str(exc).removeprefix(f"{OPTIONS.owner}: ")
+        raise OptionError(f"{where}: {msg}", exc.key) from None
     if has_board and opt["output_noise"]:
         raise OptionError(f"{where}: output_noise applies to designs without a board; this design reads ADC counts: "
                           "give adc_noise (counts) instead", "output_noise")

@@ -194,6 +194,9 @@ def prepare_config(cfg: dict, path, *, duration: float | None = None, with_scena
             scenario = make(plant, law, design, **opts)
         except (OptionError, TypeError) as exc:
             raise _in(path, "scenario", exc) from None
+    if with_scenario and "campaign" in cfg:  # refused here, before any code is generated or run
+        campaign_mod.validate(cfg["campaign"], has_board=board_mod.applies(plant, law) is None,
+                              where=f"{path}: [campaign]")
     return Stages(name=name or path.stem, path=path, cfg=cfg, plant=plant, reference=reference, design=design,
                   law=law, scenario=scenario)
 

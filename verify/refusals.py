@@ -107,6 +107,17 @@ ROWS = (
         "option 'poles'"),
     Row("a plant option of the wrong type", "cart_table_lmi", "dt = 0.2 ", 'dt = "abc" ', "DesignFileError",
         "dt must be a positive number"),
+    # the robustness campaign
+    Row("a misspelt campaign key", "arm2_pdff", "stable_error = 0.05 ", "stable_err = 0.05 ",
+        "OptionError", "[campaign]: unknown option(s) ['stable_err']"),
+    Row("campaign spread of 150 %", "arm2_pdff", "mass = 0.2 ", "mass = 1.5 ", "OptionError",
+        "option 'mass' = 1.5: above the range"),
+    Row("ADC noise on a design without a board", "cart_table_lmi", "output_noise = 0.001", "adc_noise = 0.5",
+        "OptionError", "adc_noise applies to designs with a board"),
+    Row("a link mass spread on the cart-table", "cart_table_lmi", "com = 0.2 ", "com = 0.2\nmass = 0.2 ",
+        "OptionError", "give com only"),
+    Row("campaign scheduler not an address", "arm2_pdff", "mass = 0.2 ", 'mass = 0.2\nscheduler = "localhost" ',
+        "OptionError", "must be a Dask scheduler address"),
     # the design problem itself
     Row("gains below the Kelly bound", "arm2_pdff", "bandwidth = 30.0", "kp = 10.0\nkv = 5.0", "DesignError",
         "uniqueness bound"),
