@@ -328,8 +328,10 @@ def range_test(lo, hi, var):
     on the bit patterns with no FPU compare (each VCMP needs a VMRS and an IT
     block on the M4: ~5 cycles a comparison): a symmetric range ``[-m, m]``
     is ``|bits| <= bits(m)`` (``outside_neg |= bits(m) - (bits & 0x7FFFFFFF)``,
-    whose bit 31 is set when v is outside, both operands below 2^31); any
-    other is the unsigned test ``key(v) - key(lo) <= key(hi) - key(lo)`` on
+    whose bit 31 is set when v is outside, both operands below 2^31); a range
+    with ``lo < 0 < hi`` is the same test against ``bits(|lo|)`` or ``bits(hi)``
+    as v's sign bit s picks, ``bits(hi) + s (bits(|lo|) - bits(hi) + 2^31) - bits``
+    mod 2^32 (the 2^31 cancels the sign bit of bits); any other is the unsigned test ``key(v) - key(lo) <= key(hi) - key(lo)`` on
     :func:`range_key` keys, with ``lo = 0`` taken as -0 and ``hi = 0`` as +0
     so that both zeros are inside, as they compare.
 
@@ -357,6 +359,13 @@ def range_test(lo, hi, var):
         if a32 == -b32:
             m = _bits(abs(b32))
             lines.append(f"outside_neg |= 0x{m:08X}u - ({var(i)} & 0x7FFFFFFFu);")
+        elif a32 < 0 < b32:
+            # lo < 0 < hi: |v| against the bound of v's sign, |lo| or hi, picked by the sign bit s with one
+            # multiply-accumulate; the sign bit itself is cancelled in the same step (bits(|lo|) + 2^31 - bits
+            # = bits(|lo|) - |bits| for s = 1): LSR, MLA, SUB, ORR, no key
+            blo, bhi = _bits(abs(a32)), _bits(b32)
+            d = (blo - bhi + 0x80000000) & 0xFFFFFFFF
+            lines.append(f"outside_neg |= (0x{bhi:08X}u + ({var(i)} >> 31) * 0x{d:08X}u) - {var(i)};")
         else:
             klo = range_key(np.float32(-0.0) if a32 == 0 else a32)
             khi = range_key(np.float32(0.0) if b32 == 0 else b32)

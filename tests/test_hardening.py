@@ -629,20 +629,21 @@ def test_target_build_takes_the_same_paths(tmp_path):
 
 #: ranges of the probe law's four z entries and two u entries (ours): a zero lower bound, a zero
 #: upper bound, a symmetric range, a range of one sign; u one symmetric and one not
-RANGE_Z_MIN = np.array([0.0, -5.0, -2.0, 1.0])
-RANGE_Z_MAX = np.array([5.0, 0.0, 2.0, 3.0])
+RANGE_Z_MIN = np.array([0.0, -5.0, -2.0, 1.0, -5385.456])   # the last: mixed sign, as the BLF gains' ranges
+RANGE_Z_MAX = np.array([5.0, 0.0, 2.0, 3.0, 585.4562])
 RANGE_U_MIN = np.array([-4.0, -1.0])
 RANGE_U_MAX = np.array([4.0, 7.0])
 
 
 def _range_probe_law():
     # z_next = z (so a z on entry is also the z_next tested by the fast path), u = x; numbers ours
-    x, r, z = ca.SX.sym("x", 2), ca.SX.sym("r", 1), ca.SX.sym("z", 4)
+    x, r, z = ca.SX.sym("x", 2), ca.SX.sym("r", 1), ca.SX.sym("z", 5)
     step = ca.Function("rng", [x, r, z], [x, z], ["x", "r", "z"], ["u", "z_next"])
-    return Law(name="range probe", step=step, numpy_step=None, z0=np.array([1.0, -1.0, 0.0, 2.0]),
+    return Law(name="range probe", step=step, numpy_step=None, z0=np.array([1.0, -1.0, 0.0, 2.0, -100.0]),
                z_min=RANGE_Z_MIN, z_max=RANGE_Z_MAX, u_min=RANGE_U_MIN, u_max=RANGE_U_MAX,
                u_safe=np.zeros(2), period=0.01, x_names=("a", "b"), r_names=("c",),
-               z_names=("z0", "z1", "z2", "z3"), u_names=("u0", "u1"), source="hardening test law (no paper)")
+               z_names=("z0", "z1", "z2", "z3", "z4"), u_names=("u0", "u1"),
+               source="hardening test law (no paper)")
 
 
 def _probes(lo, hi):
