@@ -524,7 +524,10 @@ def local_client(*, processes: bool = True, workers: int | None = None):
     from distributed import Client, LocalCluster
 
     n = workers or os.cpu_count() or 1
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=processes, dashboard_address=None,
+    # a local cluster's start and close are not news: its INFO lines would fill every build's log
+    logging.getLogger("distributed").setLevel(logging.ERROR)
+    # a free port for its HTTP endpoints (8787, the default, may be taken: a warning in every build)
+    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=processes, dashboard_address=":0",
                            silence_logs=logging.ERROR)
     return Client(cluster)
 
