@@ -580,7 +580,7 @@ def summarize(job: CampaignJob, results: list, opt: dict, *, wall_s: float, core
         "spreads": {"mass": float(job.spreads[0]), "com": float(job.spreads[1]), "inertia": float(job.spreads[2])},
         "noise": job.noise,
         "noise_unit": {"board": "ADC counts (RMS)", "state": "rad, rad/s on the state (RMS)",
-                       "linear": "output unit (RMS)"}[job.kind],
+                       "linear": "in the output's unit (RMS)"}[job.kind],
         "stable_error": job.stable_error,
         "loop": {"board": "the measured loop in C: 12-bit ADC, velocity estimate, one sample of delay, PWM pins; "
                           "scaled plant integrator",

@@ -233,6 +233,7 @@ def campaign_lines(m: dict, *, full_command: str = "make campaign") -> list[str]
         return lines + [f"No campaign: {m.get('reason', 'not run')}.", ""]
     sp = m["spreads"]
     pct = m["rms_error_percentiles"]
+    robot = "saturated" not in m["outside_runs"]  # the cart-table's runs count saturation instead
     kind = "short campaign of `make synth`" if m.get("short") else "full campaign"
     drawn = (f"every link's mass, centre-of-mass offset and inertia drawn off the model by up to ±{100 * sp['mass']:g} %, "
              f"±{100 * sp['com']:g} %, ±{100 * sp['inertia']:g} %" if (sp["mass"] or sp["inertia"]) else
@@ -247,9 +248,11 @@ def campaign_lines(m: dict, *, full_command: str = "make campaign") -> list[str]
               f"| runs passed | {m['runs'] - m['failures']} of {m['runs']} |",
               f"| the model's own plant, no noise, in the same loop | {_nominal(m['nominal'])} |",
               f"| stable (finite, final error below {m['stable_error']:g}) | {100 * m['stable_fraction']:.1f} % |",
-              f"| inside joint ranges and actuator limits | {100 * m['within_limits_fraction']:.1f} % (runs "
-              f"outside: {', '.join(f'{k} {v}' for k, v in m['outside_runs'].items())}) |",
-              f"| runs with the drivers off (sensor fault) | {m['drivers_off_runs']} |",
+              (f"| inside joint ranges and actuator limits | {100 * m['within_limits_fraction']:.1f} % (runs "
+               f"outside: {', '.join(f'{k} {v}' for k, v in m['outside_runs'].items())}) |" if robot else
+               f"| u within its limits unsaturated (the plant has no joints) | "
+               f"{100 * m['within_limits_fraction']:.1f} % |"),
+              *([f"| runs with the drivers off (sensor fault) | {m['drivers_off_runs']} |"] if robot else []),
               f"| RMS tracking error: median / 90 % / 99 % / worst | {_cell(pct['50'])} / {_cell(pct['90'])} / "
               f"{_cell(pct['99'])} / {_cell(m['worst_rms_error'])} |",
               f"| worst run | #{m['worst_run']['index']} (factors {_fmt_list(m['worst_run']['factors'], '{:.3f}')}) |",
