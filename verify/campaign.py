@@ -321,6 +321,36 @@ def _run_state(job, factors, noise):
                                     delayed=True, monitor=bool(b["monitor"]))
 
 
+class DelayedNoisyController:
+    """A noisy reading and one sample of delay around a controller: ``inner`` reads x plus ``noise[k]``; its u
+    is applied a sample later (zero over the first period). The state loop's Python model
+    (``verify.compiled_loop.state_loop(delayed=True)``) and the cart-table campaign's loop."""
+
+    def __init__(self, inner, noise=None):
+        self.inner = inner
+        self.noise = None if noise is None else np.asarray(noise, float)
+        self.reset()
+
+    def reset(self):
+        self.inner.reset()
+        self.k = 0
+        self._pending = np.zeros(self.inner.nu)
+
+    @property
+    def z(self):
+        return self.inner.z
+
+    def reading(self, x):
+        """What ``inner`` reads at this sample from the measured ``x``."""
+        return np.asarray(x, float) + (0.0 if self.noise is None else self.noise[self.k])
+
+    def step(self, x, r):
+        u, status = self.inner.step(self.reading(x), r)
+        applied, self._pending = self._pending, np.asarray(u, float)
+        self.k += 1
+        return applied.copy(), status
+
+
 def _run_linear(job: CampaignJob, factors, noise) -> dict:
     """The generated C step against the cart-table with its CoM height scaled by ``factors[1]``.
 
@@ -333,40 +363,43 @@ def _run_linear(job: CampaignJob, factors, noise) -> dict:
     opts = dict(lin["options"])
     opts["zc"] = float(opts["zc"]) * float(factors[1])  # the CoM height: the cart-table's one inertial parameter
     plant = plants.load(lin["plant"], **opts)
-    ctrl = _host_controller(job, lin["digest"])
-    ctrl.reset()
+    ctrl = DelayedNoisyController(_host_controller(job, lin["digest"]), noise)
+    monitor = ctrl.inner.has_certificate
     n, nx = job.n_steps, job.x0.size
     X = np.zeros((n + 1, nx))
     X[0] = job.x0
     U = np.zeros((n, plant.B.shape[1]))
     S = np.zeros(n, dtype=int)
     M = np.zeros(n)
-    pending = np.zeros(plant.B.shape[1])
     rc = 0
     for k in range(n):
         y = X[k] if lin["measure"] == "state" else plant.C @ X[k]
-        if noise is not None:
-            y = y + noise[k]
         r = lin["reference"][k]
-        if ctrl.has_certificate:
-            M[k] = ctrl.certificate(y, r, ctrl.z)
-        u, S[k] = ctrl.step(y, r)
-        U[k] = pending  # one sample of computation delay
-        pending = np.asarray(u, float)
+        if monitor:
+            M[k] = ctrl.inner.certificate(ctrl.reading(y), r, ctrl.z)
+        U[k], S[k] = ctrl.step(y, r)
         X[k + 1] = plant.A @ X[k] + plant.B @ U[k]
         if not np.all(np.isfinite(X[k + 1])):
             rc = k + 1
             break
     out = {"rc": rc, "x": X, "u": U, "status": S}
-    if ctrl.has_certificate:
+    if monitor:
         out["margin"] = M
     return out
 
 
+def law_ran(status) -> np.ndarray:
+    """Per sample: the law ran on inputs it accepted (drivers on, no sensor fault, finite inputs, z valid),
+    so the monitor's margin there is the step's own."""
+    from .closed_loop import STATUS_DRIVERS_OFF, STATUS_NONFINITE_INPUT, STATUS_SENSOR_FAULT, STATUS_Z_INVALID
+
+    skipped = STATUS_DRIVERS_OFF | STATUS_SENSOR_FAULT | STATUS_NONFINITE_INPUT | STATUS_Z_INVALID
+    return (np.asarray(status, dtype=int) & skipped) == 0
+
+
 def run_figures(job: CampaignJob, index: int, run: dict) -> dict:
     """The figures of one run (what a worker sends back), from its arrays."""
-    from .closed_loop import (STATUS_DRIVERS_OFF, STATUS_NONFINITE_INPUT, STATUS_OUTSIDE_CERTIFICATE,
-                              STATUS_SATURATED, STATUS_SENSOR_FAULT, STATUS_Z_INVALID)
+    from .closed_loop import STATUS_DRIVERS_OFF, STATUS_OUTSIDE_CERTIFICATE, STATUS_SATURATED, STATUS_SENSOR_FAULT
 
     n = job.n_steps
     rc = int(run["rc"])
@@ -402,8 +435,7 @@ def run_figures(job: CampaignJob, index: int, run: dict) -> dict:
     out["passed"] = bool(out["stable"] and out["within_limits"] and out["drivers_off_samples"] == 0)
     out["outside_certificate_samples"] = int(np.count_nonzero(S & STATUS_OUTSIDE_CERTIFICATE))
     if "margin" in run:
-        # samples where the law ran on inputs it accepted: the monitor's value is the step's own
-        ran = (S & (STATUS_DRIVERS_OFF | STATUS_SENSOR_FAULT | STATUS_NONFINITE_INPUT | STATUS_Z_INVALID)) == 0
+        ran = law_ran(S)
         m = np.asarray(run["margin"][:done], float)[ran]
         out["min_margin"] = float(m.min()) if m.size else None
         out["negative_margin_samples"] = int(np.count_nonzero(m < 0.0))
@@ -692,32 +724,6 @@ def stage(st, art, spec, *, short: bool, client=None, runs: int | None = None) -
     return Outcome(m, checks, results, worst)
 
 
-class DelayedNoisyController:
-    """The state loop's Python model: ``inner`` reads the state plus ``noise[k]``; its u is applied a sample
-    later (zero over the first period). ``verify.compiled_loop.state_loop(delayed=True)`` in Python."""
-
-    def __init__(self, inner, noise=None):
-        self.inner = inner
-        self.noise = None if noise is None else np.asarray(noise, float)
-        self.reset()
-
-    def reset(self):
-        self.inner.reset()
-        self.k = 0
-        self._pending = np.zeros(self.inner.nu)
-
-    @property
-    def z(self):
-        return self.inner.z
-
-    def step(self, x, r):
-        y = np.asarray(x, float) + (0.0 if self.noise is None else self.noise[self.k])
-        u, status = self.inner.step(y, r)
-        applied, self._pending = self._pending, np.asarray(u, float)
-        self.k += 1
-        return applied.copy(), status
-
-
 def _replay_robot(st, art, spec, job: CampaignJob, opt: dict, index: int, reported: dict) -> dict:
     """Run ``index`` again on the client: in C (as a worker) and in the Python loop; compare."""
     from dataclasses import replace
@@ -756,12 +762,8 @@ def _replay_robot(st, art, spec, job: CampaignJob, opt: dict, index: int, report
                         f"{'reproduced exactly' if same_figures else 'NOT reproduced'}")}
     cert = {"pass": True, "max_rel_diff": 0.0, "samples": 0, "tolerance": CERTIFICATE_REL_F32}
     if job.board["monitor"]:
-        from .closed_loop import STATUS_DRIVERS_OFF, STATUS_NONFINITE_INPUT, STATUS_SENSOR_FAULT, STATUS_Z_INVALID
-
         n = len(run_c["margin"]) if run_c["rc"] == 0 else max(0, abs(run_c["rc"]) - 1)
-        S = np.asarray(run_c["status"][:n], int)
-        ran = np.flatnonzero((S & (STATUS_DRIVERS_OFF | STATUS_SENSOR_FAULT | STATUS_NONFINITE_INPUT
-                                   | STATUS_Z_INVALID)) == 0)
+        ran = np.flatnonzero(law_ran(run_c["status"][:n]))
         if job.kind == "board":  # what the step saw: the estimator's x, the board's r(k), z before the step
             seen = [(run_c["x_board"][i], hb.reference(i)) for i in ran]
         else:  # the state and its noise as float32, r(k)
