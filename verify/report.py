@@ -168,17 +168,23 @@ def measured_loop_lines(m: dict, ideal: dict) -> list[str]:
     return lines + [""]
 
 
+def _first(traj, k: int):
+    """``traj`` over its first ``k`` samples (itself when it has no more)."""
+    if len(traj.t) <= k:
+        return traj
+    from .closed_loop import Trajectory
+
+    return Trajectory(t=traj.t[:k], x=traj.x[:k + 1], y=traj.y[:k], r=traj.r[:k], u=traj.u[:k],
+                      status=traj.status[:k], desired=traj.desired[:k], output=traj.output[:k],
+                      disturbance=traj.disturbance[:k], period=traj.period,
+                      z=None if traj.z is None else traj.z[:k + 1])
+
+
 def plot_firmware_loop(fil_run, out_dir: Path, *, output_names, u_names, u_max, title: str) -> list[str]:
     """The firmware-in-the-loop run beside the host run it is compared with: outputs and errors, then torques."""
-    trajs = {"host loop (fw_step, host build)": fil_run.host, "firmware in the loop (the image)": fil_run.trajectory}
-    k = len(fil_run.trajectory.t)
-    if len(fil_run.host.t) > k:  # the FIL run stopped early: the host run over the same samples
-        from .closed_loop import Trajectory
-
-        h = fil_run.host
-        trajs["host loop (fw_step, host build)"] = Trajectory(
-            t=h.t[:k], x=h.x[:k + 1], y=h.y[:k], r=h.r[:k], u=h.u[:k], status=h.status[:k], desired=h.desired[:k],
-            output=h.output[:k], disturbance=h.disturbance[:k], period=h.period)
+    # the FIL run may have stopped early: the host run over the same samples
+    trajs = {"host loop (fw_step, host build)": _first(fil_run.host, len(fil_run.trajectory.t)),
+             "firmware in the loop (the image)": fil_run.trajectory}
     _outputs_figure(trajs, out_dir / "firmware_loop.png", output_names=output_names,
                     title=f"{title}: host loop vs firmware in the loop")
     _inputs_figure(trajs, out_dir / "firmware_inputs.png", u_names=u_names, u_max=u_max,
@@ -307,8 +313,9 @@ def plot_campaign(results: list, worst, nominal, out_dir: Path, *, output_names,
     plt.close(fig)
     names = ["campaign_histograms.png"]
     if worst is not None:
-        trajs = {"nominal plant (measured loop)": nominal, "worst run of the campaign": worst} if nominal is not None \
-            else {"worst run of the campaign": worst}
+        # the nominal run over the campaign's run length (a short campaign's runs are a window of the run)
+        trajs = ({"nominal plant (measured loop)": _first(nominal, len(worst.t)), "worst run of the campaign": worst}
+                 if nominal is not None else {"worst run of the campaign": worst})
         _outputs_figure(trajs, out_dir / "campaign_worst.png", output_names=output_names,
                         title=f"{title}: the campaign's worst run")
         names.append("campaign_worst.png")
