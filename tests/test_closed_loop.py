@@ -21,7 +21,8 @@ import codegen
 from codegen.host import HostController
 from verify.closed_loop import (STATUS_FAULT, STATUS_NONFINITE_INPUT, STATUS_OK, STATUS_SATURATED, NumpyController,
                                 Trajectory, certificate_comparison, host_certificate, host_step_from_state,
-                                load_numpy_run, numpy_run_key, per_step_comparison, simulate, store_numpy_run)
+                                per_step_comparison, simulate)
+from verify.numpy_runs import load_numpy_run, numpy_run_key, store_numpy_run
 from verify.pipeline import prepare
 from verify.tolerances import STEP_REL_F32
 

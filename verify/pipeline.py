@@ -43,8 +43,8 @@ from synth.options import OptionError
 
 from . import board as board_mod, campaign as campaign_mod, design_file, firmware_loop, golden, progress, tolerances
 from .closed_loop import (STATUS_OUTSIDE_CERTIFICATE, FirmwareController, NumpyController, certificate_comparison,
-                          host_step_from_state, load_numpy_run, numpy_run_key, per_step_comparison,
-                          processor_in_the_loop, simulate, store_numpy_run)
+                          host_certificate, host_step_from_state, per_step_comparison, processor_in_the_loop, simulate)
+from .numpy_runs import load_numpy_run, numpy_run_key, process_alive, store_numpy_run
 from .metrics import trajectory_agreement, tracking_metrics
 from .report import plot_campaign, plot_firmware_loop, plot_measured_loop, plot_tracking, write_report
 from .scenarios import Check, Compared, scenario_module
@@ -247,7 +247,7 @@ def compared_run(st: Stages, *, duration: float | None = None, run_cache: Path |
     A list of names gives the first as the Compared and the rest, each built
     and run the same way, as its ``others``. With ``run_cache``, a run the
     compared design's own build kept there under the same key
-    (:func:`verify.closed_loop.numpy_run_key`: code, design file, integrator,
+    (:func:`verify.numpy_runs.numpy_run_key`: code, design file, integrator,
     x0, r(k)) is read instead of computed again.
     """
     names = st.cfg.get("compare_with")
@@ -334,8 +334,6 @@ def certificate_gate(law, controller, traj_c) -> tuple[dict, list]:
         m = {"applies": False, "reason": "the law has no certificate", "status_bit_count": bits}
         return m, [Check("certificate", bits == 0, f"no certificate: OUTSIDE_CERTIFICATE set in {bits} samples "
                                                    "(must be 0)")]
-    from .closed_loop import host_certificate  # (imported here: this function's own helper)
-
     # the host build's monitor on the run's rows, rounded to float32 once (a duck-typed monitor as it is)
     monitor = host_certificate(controller) if isinstance(controller, HostController) else controller.certificate
     m = certificate_comparison(law, traj_c, monitor)
@@ -346,16 +344,6 @@ def certificate_gate(law, controller, traj_c) -> tuple[dict, list]:
                      f"OUTSIDE_CERTIFICATE set in {m['status_bit_count']} "
                      f"({m['within_tolerance_of_zero']} within the tolerance of 0, "
                      f"{m['bit_mismatches']} mismatches)")]
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
 
 
 def _recover(out_root: Path, name: str) -> None:
@@ -370,7 +358,7 @@ def _recover(out_root: Path, name: str) -> None:
     for d in sorted([*out_root.glob(f".{name}.*"), *out_root.glob(f"..{name}.*")]):
         parts = d.name.lstrip(".")[len(name) + 1:].split(".")
         pid = parts[1] if parts[0] == "old" and len(parts) > 1 else parts[0]
-        if not pid.isdigit() or _alive(int(pid)) and int(pid) != os.getpid():
+        if not pid.isdigit() or process_alive(int(pid)) and int(pid) != os.getpid():
             continue
         if parts[0] == "old" and not final.exists():
             d.rename(final)  # the kill came between the two renames: the last good build comes back
