@@ -305,3 +305,49 @@ def test_constants_over_a_reference_box_against_brute_force():
     assert b.m_min >= whole.m_min * (1 - 1e-9) and b.m_max <= whole.m_max * (1 + 1e-9)
     with pytest.raises(ValueError, match="inside the joint box"):
         model_bounds(plant, box=(lo_j - 1.0, hi_j))
+
+
+def _inverse_sqrt(M):
+    lam, U = np.linalg.eigh(M)
+    return (U / np.sqrt(lam)) @ U.T
+
+
+@pytest.mark.parametrize("name", ["arm3", "ur5"])
+def test_tight_bounds_in_new_coordinates_against_pinocchio(name):
+    """model_bounds(scale=S, norms="tight"): the constants of the model in q = S q~ (S = M(q_c)^-1/2, the
+    coordinates of pd_feedforward's default) hold Property 2 for M~ = S M S, C~ = S C S, g~ = S g built from
+    Pinocchio on random pairs, cover the Frobenius norms of those tensors by finite differences, and are no
+    larger than the entrywise constants of the same coordinates."""
+    plant = _plant(name)
+    n = plant.nq
+    lo, hi = np.asarray(plant.q_min, float), np.asarray(plant.q_max, float)
+    lo, hi = np.maximum(lo, -np.pi), np.minimum(hi, np.pi)  # one turn of the UR5's +-2 pi joints
+    c = 0.5 * (lo + hi)
+    box = (np.maximum(c - 0.4, lo), np.minimum(c + 0.4, hi))
+    dyn = PinocchioDynamics(plant)
+    S = _inverse_sqrt(dyn.M(c))
+    tight = model_bounds(plant, box=box, scale=S, norms="tight")
+    entry = model_bounds(plant, box=box, scale=S)
+    for k in ("k_M", "k_C1", "k_C2", "k_g"):
+        assert tight.sampled[k] <= getattr(tight, k) <= getattr(entry, k) * (1 + 1e-12), k
+    assert (tight.m_min, tight.m_max) == (entry.m_min, entry.m_max)
+    rng = np.random.default_rng(5)
+    Sinv = np.linalg.inv(S)
+    worst = np.zeros(5)
+    for _ in range(60):
+        x, y = rng.uniform(*box), rng.uniform(*box)
+        z, v, w = rng.normal(size=(3, n))
+        dxy = np.linalg.norm(Sinv @ (x - y))  # ||x~ - y~||
+        Mt = lambda q: S @ dyn.M(q) @ S  # noqa: E731
+        Ct = lambda q, vt: S @ dyn.C(q, S @ vt) @ S  # noqa: E731
+        dM = _dM(dyn, x)
+        dMt = np.einsum("ia,abk,bj,kl->ijl", S, dM, S, S)  # d M~_ij / d q~_l
+        worst = np.maximum(worst, [
+            np.linalg.norm((Mt(x) - Mt(y)) @ z) / (tight.k_M * dxy * np.linalg.norm(z)),
+            np.linalg.norm(Ct(x, z) @ w - Ct(y, v) @ w)
+            / ((tight.k_C1 * np.linalg.norm(z - v) + tight.k_C2 * np.linalg.norm(z) * dxy) * np.linalg.norm(w)),
+            np.linalg.norm(Ct(x, y) @ z) / (tight.k_C1 * np.linalg.norm(y) * np.linalg.norm(z)),
+            np.linalg.norm(S @ (dyn.g(x) - dyn.g(y))) / (tight.k_g * dxy),
+            np.linalg.norm(dMt) / tight.k_M * (1 - FD_REL),
+        ])
+    assert np.all(worst <= 1.0), worst

@@ -14,6 +14,10 @@ from synth.errors import DesignError
 from synth.options import OptionError
 from verify import tolerances
 
+#: seed 002's reading (Kp = kp I, the textbook's constants): the tests of the Kelly arithmetic use it; the
+#: default coordinates and norms are tested apart (test_inertia_coordinates_*)
+SEED = dict(gain_shape="scalar", bound_norms="entrywise")
+
 @pytest.fixture(scope="module")
 def arm2():
     return plants.load("arm2")
@@ -25,7 +29,7 @@ def circle(arm2):
 
 
 def test_chosen_gains_satisfy_both_bounds(arm2, circle):
-    d = pdf.design(arm2, rate_hz=1000.0, reference=circle)
+    d = pdf.design(arm2, rate_hz=1000.0, reference=circle, **SEED)
     kp = np.diag(d.Kp).min()
     assert kp > d.k_h
     v, a = (s * (1.0 + pdf.OPTIONS["sup_headroom"].default) for s in circle.sup_norms(1000.0))
@@ -41,29 +45,29 @@ def test_chosen_gains_satisfy_both_bounds(arm2, circle):
 
 
 def test_kp_below_uniqueness_bound_is_an_error(arm2, circle):
-    d = pdf.design(arm2, rate_hz=1000.0, reference=circle)
+    d = pdf.design(arm2, rate_hz=1000.0, reference=circle, **SEED)
     with pytest.raises(DesignError, match="equilibrium-uniqueness bound"):
-        pdf.design(arm2, rate_hz=1000.0, reference=circle, kp=0.9 * d.k_h, kv=50.0)
+        pdf.design(arm2, rate_hz=1000.0, reference=circle, **SEED, kp=0.9 * d.k_h, kv=50.0)
 
 
 def test_kv_below_stability_bound_is_an_error(arm2, circle):
-    d = pdf.design(arm2, rate_hz=1000.0, reference=circle, kp=100.0, kv=20.0)
+    d = pdf.design(arm2, rate_hz=1000.0, reference=circle, **SEED, kp=100.0, kv=20.0)
     with pytest.raises(DesignError, match="not certified locally exponentially stable"):
-        pdf.design(arm2, rate_hz=1000.0, reference=circle, kp=100.0, kv=0.5 * d.kv_min)
+        pdf.design(arm2, rate_hz=1000.0, reference=circle, **SEED, kp=100.0, kv=0.5 * d.kv_min)
 
 
 def test_kp_without_any_certified_kv_is_an_error(arm2, circle):
     """Between k_h and 2 k_h no Kv passes the Lyapunov test (the margin's maximum over kv is negative)."""
-    d = pdf.design(arm2, rate_hz=1000.0, reference=circle)
+    d = pdf.design(arm2, rate_hz=1000.0, reference=circle, **SEED)
     with pytest.raises(DesignError, match="no Kv = kv I passes"):
-        pdf.design(arm2, rate_hz=1000.0, reference=circle, kp=1.5 * d.k_h)
+        pdf.design(arm2, rate_hz=1000.0, reference=circle, **SEED, kp=1.5 * d.k_h)
 
 
 def test_sampled_check_against_scipy_zoh(arm2, circle):
     """The spectral radius of the design equals that of SciPy's ZOH discretization of the linearized
     error loop, M(q_d) dde = -u, u = Kp e + Kv de held; too stiff a Kv at 1 kHz is refused."""
     T = 1e-3
-    d = pdf.design(arm2, rate_hz=1000.0, reference=circle, kp=100.0, kv=30.0, check_sampled=False)
+    d = pdf.design(arm2, rate_hz=1000.0, reference=circle, **SEED, kp=100.0, kv=30.0, check_sampled=False)
     n = arm2.nq
     rho = 0.0
     for t in np.linspace(0.0, circle.duration, pdf.SAMPLED_CHECK_TIMES):
@@ -76,13 +80,13 @@ def test_sampled_check_against_scipy_zoh(arm2, circle):
     assert d.rho_sampled == pytest.approx(rho, rel=tolerances.MODEL_REL_F64)
     assert rho > 1.0
     with pytest.raises(DesignError, match="sampled at 1000 Hz is unstable"):
-        pdf.design(arm2, rate_hz=1000.0, reference=circle, kp=100.0, kv=30.0)
-    assert pdf.design(arm2, rate_hz=1000.0, reference=circle).rho_sampled < 1.0
+        pdf.design(arm2, rate_hz=1000.0, reference=circle, **SEED, kp=100.0, kv=30.0)
+    assert pdf.design(arm2, rate_hz=1000.0, reference=circle, **SEED).rho_sampled < 1.0
 
 
 def test_bad_gain_shape(arm2, circle):
     with pytest.raises(ValueError, match="kp must be one positive number or 2"):
-        pdf.design(arm2, rate_hz=1000.0, reference=circle, kp=[1.0, 2.0, 3.0], kv=1.0)
+        pdf.design(arm2, rate_hz=1000.0, reference=circle, **SEED, kp=[1.0, 2.0, 3.0], kv=1.0)
 
 
 @pytest.mark.parametrize("options, key", [
@@ -93,22 +97,22 @@ def test_bad_gain_shape(arm2, circle):
 ])
 def test_schema_refuses_bad_values(arm2, circle, options, key):
     with pytest.raises(OptionError, match=repr(key)) as info:
-        pdf.design(arm2, rate_hz=1000.0, reference=circle, **options)
+        pdf.design(arm2, rate_hz=1000.0, reference=circle, **SEED, **options)
     assert info.value.key == key
 
 
 def test_schema_refuses_unknown_and_missing(arm2, circle):
     with pytest.raises(OptionError, match="kd"):
-        pdf.design(arm2, rate_hz=1000.0, reference=circle, kd=3.0)
+        pdf.design(arm2, rate_hz=1000.0, reference=circle, **SEED, kd=3.0)
     with pytest.raises(OptionError, match="'reference' is required"):
-        pdf.design(arm2, rate_hz=1000.0)
+        pdf.design(arm2, rate_hz=1000.0, **SEED)
     with pytest.raises(OptionError, match="rate_hz"):
         pdf.design(arm2, rate_hz=-1.0, reference=circle)
 
 
 def test_law_matches_numpy_step(arm2, circle):
     """CasADi step (RNEA feedforward) == numpy_step (Pinocchio M, C, g as printed), random states."""
-    law = pdf.law(pdf.design(arm2, rate_hz=1000.0, reference=circle))
+    law = pdf.law(pdf.design(arm2, rate_hz=1000.0, reference=circle, **SEED))
     rng = np.random.default_rng(21)
     for _ in range(200):
         q, v = arm2.random_state(rng)
@@ -123,7 +127,7 @@ def test_feedforward_is_inverse_dynamics_on_the_trajectory(arm2, circle):
     """On the trajectory (e = de = 0) tau equals the plant's inverse dynamics (Pinocchio rnea)."""
     from plants.reference import PinocchioDynamics
 
-    law = pdf.law(pdf.design(arm2, rate_hz=1000.0, reference=circle))
+    law = pdf.law(pdf.design(arm2, rate_hz=1000.0, reference=circle, **SEED))
     ref = PinocchioDynamics(arm2)
     for t in np.linspace(0, 1, 11):
         qd, vd, ad = circle.sample(t)
@@ -137,8 +141,8 @@ def test_default_box_is_the_reference_range_plus_the_margin(arm2, circle):
     certificate is negative for a q outside that box while the whole-box design's is not."""
     from synth.solvers.model_bounds import reference_box
 
-    d = pdf.design(arm2, rate_hz=1000.0, reference=circle)
-    whole = pdf.design(arm2, rate_hz=1000.0, reference=circle, box_margin=-1.0)
+    d = pdf.design(arm2, rate_hz=1000.0, reference=circle, **SEED)
+    whole = pdf.design(arm2, rate_hz=1000.0, reference=circle, **SEED, box_margin=-1.0)
     lo, hi = reference_box(arm2, circle, 1000.0, 0.1)
     Q = circle.samples(np.arange(1001) / 1000.0)[0]
     np.testing.assert_allclose(lo, np.maximum(Q.min(axis=0) - 0.1, arm2.q_min), atol=1e-12)
@@ -168,7 +172,57 @@ def test_default_bandwidth_keeps_the_fastest_pole_at_the_board_filter(arm2, circ
         w = pdf.default_bandwidth(1000.0, 1.0, m_min, m_max)
         assert w == pytest.approx(min(30.0, w_est * m_min / (2 * m_max)), rel=1e-12)
         assert 2 * 1.0 * w * m_max / m_min <= w_est * (1 + 1e-12)
-    d = pdf.design(arm2, rate_hz=1000.0, reference=circle)
+    d = pdf.design(arm2, rate_hz=1000.0, reference=circle, **SEED)
     b = d.bounds
     assert f"w = {pdf.default_bandwidth(1000.0, 1.0, b.m_min, b.m_max):.4g} rad/s" in d.gains_from
-    assert "w = 30 rad/s" in pdf.design(arm2, rate_hz=1000.0, reference=circle, bandwidth=30.0).gains_from
+    assert "w = 30 rad/s" in pdf.design(arm2, rate_hz=1000.0, reference=circle, **SEED, bandwidth=30.0).gains_from
+
+
+@pytest.mark.parametrize("shape", ["joint_inertia", "inertia_matrix"])
+def test_inertia_coordinates_give_gains_in_proportion_to_the_inertia(arm2, circle, shape):
+    """gain_shape "joint_inertia" (the default): S = diag(M(q_c))^-1/2, "inertia_matrix": S = M(q_c)^-1/2, q_c the
+    certified box's centre (M from Pinocchio's CRBA here); Kp = kp S^-2, Kv = kv S^-2: in the coordinates
+    q = S q~ the gains are kp I, kv I, and the Kelly inequalities hold there with the design's own constants
+    (recomputed here)."""
+    import pinocchio as pin
+
+    d = pdf.design(arm2, rate_hz=1000.0, reference=circle, **({} if shape == "joint_inertia" else
+                                                              {"gain_shape": shape}))
+    assert d.gain_shape == shape
+    qc = 0.5 * (d.box_lo + d.box_hi)
+    Mc = pin.crba(arm2.pin_model, arm2.pin_model.createData(), qc)
+    Mc = np.triu(Mc) + np.triu(Mc, 1).T  # CRBA fills the upper triangle
+    shaped = Mc if shape == "inertia_matrix" else np.diag(np.diag(Mc))
+    np.testing.assert_allclose(d.scale @ shaped @ d.scale, np.eye(2), atol=1e-12)
+    kp = np.linalg.eigvalsh(d.scale @ d.Kp @ d.scale)
+    kv = np.linalg.eigvalsh(d.scale @ d.Kv @ d.scale)
+    assert kp.max() - kp.min() <= 1e-9 * kp.max() and kv.max() - kv.min() <= 1e-9 * kv.max()
+    np.testing.assert_allclose(d.Kp, kp[0] * shaped, rtol=1e-9, atol=1e-12 * kp[0])
+    assert kp[0] > d.k_h and kv[0] > d.kv_min
+    # sup norms in the new coordinates: of S^-1 v_d
+    V = circle.samples(np.arange(1001) / 1000.0)[1]
+    W = np.linalg.inv(d.scale)
+    v_sup = np.linalg.norm(V @ W.T, axis=1).max() * (1.0 + pdf.OPTIONS["sup_headroom"].default)
+    assert d.v_sup == pytest.approx(v_sup, rel=1e-9)
+    s = kp[0] - d.k_h
+    bb = d.k_h + d.eps * (2 * d.bounds.k_C1 * d.v_sup + kv[0])
+    assert 4 * d.eps * s * (kv[0] - d.bounds.k_C1 * d.v_sup - d.eps * d.bounds.m_max) > bb ** 2
+    law = pdf.law(d)
+    qd, vd, ad = circle.samples([0.3])
+    r = np.concatenate([qd[0], vd[0], ad[0]])
+    x = np.concatenate([qd[0] + 0.01, vd[0]])
+    assert float(law.certificate(x, r, np.zeros(0))) == pytest.approx(law.numpy_certificate(x, r, np.zeros(0)))
+
+
+def test_inertia_matrix_coordinates_on_coupled_joints(arm2, circle):
+    """Where the joints' inertias differ (arm2: shoulder ~10x the elbow), the seed's single kv puts the elbow's
+    velocity-loop pole far above the shoulder's; with gain_shape "inertia_matrix" every mode of the loop at q_c
+    has the same pole (the eigenvalues of M(q_c)^-1 Kv are all kv)."""
+    seed = pdf.design(arm2, rate_hz=1000.0, reference=circle, **SEED)
+    d = pdf.design(arm2, rate_hz=1000.0, reference=circle, gain_shape="inertia_matrix")
+    qc = 0.5 * (d.box_lo + d.box_hi)
+    Mc = np.array(arm2.mass_matrix(qc), dtype=float)
+    poles = np.sort(np.linalg.eigvals(np.linalg.solve(Mc, d.Kv)).real)
+    poles_seed = np.sort(np.linalg.eigvals(np.linalg.solve(Mc, seed.Kv)).real)
+    assert poles[-1] / poles[0] == pytest.approx(1.0, rel=1e-9)
+    assert poles_seed[-1] / poles_seed[0] > 5.0

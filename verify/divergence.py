@@ -65,7 +65,42 @@ def non_finite(t: float, x_last, x_new, names, why: str = "") -> LoopDiverged:
         "step too large" + (f" ({why})" if why else ""), t=t, signal=names[i], last_state=x_last)
 
 
-def check_run(traj, plant, label: str) -> None:
+def law_state_diverged(t: float, z_last, z_new, names, *, label: str, cause: str = "") -> LoopDiverged:
+    """The LoopDiverged of a law whose internal state z became non-finite (or whose step failed on it) at t.
+
+    Parameters
+    ----------
+    t : float
+        Time (s) of the sample.
+    z_last : array_like
+        The last finite internal state.
+    z_new : array_like or None
+        The state the step returned (None: the step raised, ``cause`` says what).
+    names : sequence of str
+        The law's ``z_names`` (``z[i]`` when it has none).
+    label : str
+        Which run or check (e.g. ``"per-step comparison, numpy step"``).
+    cause : str
+        The step's own error, quoted.
+    """
+    z_last = np.asarray(z_last, dtype=float).reshape(-1)
+    names = list(names) if len(names) == z_last.size else [f"z[{i}]" for i in range(z_last.size)]
+    if z_new is not None:
+        z_new = np.asarray(z_new, dtype=float).reshape(-1)
+        bad = np.flatnonzero(~np.isfinite(z_new))
+        i = int(bad[0]) if bad.size else int(np.argmax(np.abs(z_last)))
+        first = f"{names[i]} = {z_new[i]:g} first"
+    else:
+        i = int(np.argmax(np.abs(z_last))) if z_last.size else 0
+        first = f"the step failed: {cause}" if cause else "the step failed"
+    largest = f"; the largest entry before: {names[i]} = {z_last[i]:.6g}" if z_last.size else ""
+    return LoopDiverged(
+        f"the law's internal state diverged ({label}) at t = {t:.4f} s ({first}){largest}; the law does not hold "
+        "this robot here (its adaptive or integral state runs away: lower the gains or the rate's demands, or check "
+        "the design's limits)", t=t, signal=names[i] if z_last.size else "z", last_state=z_last)
+
+
+def check_run(traj, plant, label: str, z_names=()) -> None:
     """Raise :class:`LoopDiverged` if a robot run left every physical bound (:data:`DIVERGED_FACTOR`).
 
     Parameters
@@ -75,7 +110,17 @@ def check_run(traj, plant, label: str) -> None:
         A :class:`plants.RigidBodyPlant` (other plants have no physical bound: nothing is checked).
     label : str
         Which run (``"numpy step"``, ``"generated C"``), for the message.
+    z_names : sequence of str
+        The law's internal state names: a non-finite z is the law's divergence.
     """
+    Z = getattr(traj, "z", None)
+    if Z is not None and np.size(Z):
+        Z = np.asarray(Z, dtype=float)
+        rows = np.flatnonzero(~np.all(np.isfinite(Z), axis=1))
+        if rows.size:  # the law's own state ran away (an adaptive gain past float range)
+            k = int(rows[0])
+            raise law_state_diverged(k * traj.period, Z[k - 1] if k > 0 else Z[0], Z[k], z_names,
+                                     label=f"{label} run")
     if not hasattr(plant, "v_max") or traj.x.shape[1] != 2 * plant.nq:
         return
     n = plant.nq
@@ -105,4 +150,4 @@ def check_run(traj, plant, label: str) -> None:
         "demands, or check the design's limits)", t=t, signal=names[i], last_state=last)
 
 
-__all__ = ["DIVERGED_FACTOR", "LoopDiverged", "check_run", "non_finite", "state_names"]
+__all__ = ["DIVERGED_FACTOR", "LoopDiverged", "check_run", "law_state_diverged", "non_finite", "state_names"]

@@ -311,6 +311,7 @@ def measured_loop(st: Stages, art, spec, traj_c) -> tuple:
         "angle_measurement": {"max_abs_error": np.abs(q_err).max(axis=0).tolist(),
                               "rad_per_count": list(spec.rad_per_count)},
         "reference": ref,
+        "resolution": readiness.board_resolution(spec, traj_c, v_err),
         "scenario": scen,  # the experiment's figures of the measured run (those its checks read)
         "checks": [c.as_dict() for c in checks + own],
     }
@@ -419,14 +420,14 @@ def _build(design_path, out_root, stage: list, *, duration, update_golden, with_
         _fault_point("after_codegen")
         stage[0] = "closed loop: the numpy step"
         traj_np = simulate(scenario, NumpyController(law))
-        divergence.check_run(traj_np, st.plant, "numpy step")
+        divergence.check_run(traj_np, st.plant, "numpy step", law.z_names)
         run_cache = out_root / NUMPY_RUNS_DIR
         if compared_by_others(st):  # a design that compares with this one reads it instead of running it again
             store_numpy_run(run_cache, name, numpy_run_key(scenario, law, st.path.read_text(encoding="utf-8")),
                             traj_np)
         stage[0] = "closed loop: the generated C"
         traj_c = simulate(scenario, HostController(art))
-        divergence.check_run(traj_c, st.plant, "generated C")
+        divergence.check_run(traj_c, st.plant, "generated C", law.z_names)
         stage[0] = "per-step comparison (C step vs numpy step)"
         per_step = per_step_comparison(law, traj_c, host_step_from_state(HostController(art)))
         per_step.pop("u_err")    # judged at every sample against its own bound (verify.step_bound)

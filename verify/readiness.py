@@ -12,7 +12,9 @@ before the robot moves:
   accuracy to the board fails: at most :data:`MAX_SATURATED_SHARE` of the
   samples saturated, and an RMS tracking error at most
   :data:`MAX_ERROR_RATIO_TO_IDEAL` times the ideal-state loop's on every
-  output;
+  output (a measured joint's: the ideal error and its count's quantization
+  noise in quadrature, :func:`resolution_floor`); a failed one names the
+  board's limit on that joint (:func:`resolution_limit`);
 * **firmware in the loop** -- the linked image from its reset vector in the
   emulated TM4C1294 against the plant, within half an ADC count of the
   measured loop, no overrun, no watchdog reset, every step within the
@@ -44,11 +46,89 @@ MAX_ERROR_RATIO_TO_IDEAL = 3.0
 
 #: an RMS error below this (in the output's unit) is at the ADC's resolution: its ratio is not judged
 #: (a joint that stays at its set point has an ideal-state error of ~0); ours, a tenth of a 12-bit
-#: count of a 2 pi joint
+#: count of a 2 pi joint. An output that is a measured joint is judged against more: the ideal-state
+#: error and the quantization noise of one count, Delta / sqrt(12) (Widrow & Kollar 2008, ch. 4), in
+#: quadrature, the least error a loop that reads that count can have (resolution_floor)
 RATIO_FLOOR = 1.5e-4
+
+
+def resolution_floor(measured: dict, names) -> np.ndarray:
+    """Per output: the quantization noise Delta / sqrt(12) of the joint's count (0 for an output that is not a
+    measured joint)."""
+    res = measured.get("resolution") or {}
+    joints = res.get("joints", [])
+    out = np.zeros(len(names))
+    for i, name in enumerate(names):
+        j = name.split(" (")[0]
+        if j in joints:
+            out[i] = res["rad_per_count"][joints.index(j)] / np.sqrt(12.0)
+    return out
 
 #: the image files that are not installed when the design is not ready
 IMAGE_SUFFIXES = (".elf", ".bin", ".hex")
+
+
+#: a joint whose torque step (one PWM count of its actuator constant) is above this share of the RMS torque the
+#: ideal-state loop applies there cannot apply the law's corrections: the torque resolution is then named as the
+#: limit of a failed measured loop (ours: a tenth, where the step's quantization noise, ~step / sqrt(12), is
+#: about 3 % of the signal)
+TORQUE_STEP_SHARE = 0.1
+#: the ideal-state loop's peak torque above this share of a joint's limit leaves the board's noise no headroom:
+#: named as the limit of a saturated measured loop (ours)
+TORQUE_HEADROOM_SHARE = 0.9
+
+
+def board_resolution(spec, ideal, v_err) -> dict:
+    """What the board resolves on each joint, beside what the ideal-state loop needs there.
+
+    Parameters
+    ----------
+    spec : codegen.board.BoardSpec
+    ideal : verify.closed_loop.Trajectory
+        The ideal-state run of the generated C (its u per joint).
+    v_err : numpy.ndarray (samples, joints)
+        The measured loop's velocity-estimate error.
+
+    Returns
+    -------
+    dict
+        Per joint: ``rad_per_count``, ``torque_step`` (the actuator constant
+        over the PWM period's counts, N m or N), ``actuator_constant``,
+        ``ideal_rms_torque``, ``ideal_peak_torque``, ``velocity_noise_rms``.
+    """
+    u = np.asarray(ideal.u, dtype=float)
+    act = np.abs(np.asarray(spec.actuator_constant, dtype=float))
+    return {"joints": list(spec.joint_names), "rad_per_count": np.abs(np.asarray(spec.rad_per_count, float)).tolist(),
+            "pwm_counts": int(spec.pwm_period_counts), "actuator_constant": act.tolist(),
+            "torque_step": (act / spec.pwm_period_counts).tolist(),
+            "ideal_rms_torque": np.sqrt((u ** 2).mean(axis=0)).tolist(),
+            "ideal_peak_torque": np.abs(u).max(axis=0).tolist(),
+            "velocity_noise_rms": np.sqrt((np.asarray(v_err, float) ** 2).mean(axis=0)).tolist()}
+
+
+def resolution_limit(measured: dict, joint: str, *, saturated: bool = False) -> str:
+    """The board's limit on one joint, in words with its figures and the option to change ("" if none found)."""
+    res = measured.get("resolution")
+    if not res or joint not in res["joints"]:
+        return ""
+    j = res["joints"].index(joint)
+    step, rms, peak = res["torque_step"][j], res["ideal_rms_torque"][j], res["ideal_peak_torque"][j]
+    act = res["actuator_constant"][j]
+    if saturated and peak > TORQUE_HEADROOM_SHARE * act:
+        return (f"; the limit: the ideal-state loop already needs {peak:.4g} of joint '{joint}''s {act:.4g} at full "
+                f"duty ({100 * peak / act:.3g} %, above {100 * TORQUE_HEADROOM_SHARE:g} %), which leaves the board's "
+                "measurement noise no headroom: move the reference away from the pose that loads it ([reference]), "
+                "or give the actuator's real torque at full duty ([board] actuator_constant; default the URDF effort)")
+    if step > TORQUE_STEP_SHARE * rms:
+        return (f"; the limit: the board's torque step on joint '{joint}', one of the PWM period's {res['pwm_counts']} "
+                f"counts of its actuator constant {act:.4g}, is {step:.3g}, {step / max(rms, 1e-300):.3g} x the "
+                f"RMS torque the ideal-state loop applies there ({rms:.3g}; at most {TORQUE_STEP_SHARE:g} x): give "
+                "the actuator's real torque at full duty ([board] actuator_constant; the default, the URDF effort "
+                "limit, is often a placeholder)")
+    return (f"; the board resolves joint '{joint}' to {res['rad_per_count'][j]:.3g} rad or m per count and "
+            f"{step:.3g} per PWM count, and its velocity estimate is off by {res['velocity_noise_rms'][j]:.3g} RMS: "
+            "slow the law ([law.options]) or the estimator ([board] cutoff_hz, or estimator = \"alpha_beta\"), "
+            "or widen the calibrated span ([board] counts_at_min, counts_at_max)")
 
 
 def _gate(name: str, passed: bool, figure: str, applies: bool = True) -> dict:
@@ -61,18 +141,36 @@ def measured_loop_bounds(measured: dict) -> list:
     share = t["saturated_samples"] / max(t["samples"], 1)
     ratios = np.asarray(measured["rms_error_ratio_to_ideal"], dtype=float)
     rms = np.asarray(t["rms_error"], dtype=float)
-    # judged where the measured error is above the ADC's resolution; an ideal error of 0 gives no ratio
-    judged = np.where(rms > RATIO_FLOOR, np.where(np.isfinite(ratios), ratios, np.inf), 0.0)
-    worst = int(np.argmax(judged)) if judged.size else 0
     names = t.get("outputs") or [f"output {i}" for i in range(len(ratios))]
-    out = [_gate("measured_loop: saturation", share <= MAX_SATURATED_SHARE,
+    # against the ideal-state error and the count's quantization noise in quadrature (resolution_floor)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ideal = np.where(np.isfinite(ratios) & (ratios > 0), rms / ratios, 0.0)
+    quant = resolution_floor(measured, names)
+    allowed = np.sqrt(ideal ** 2 + quant ** 2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        against = np.where(allowed > 0, rms / allowed, np.inf)
+    # judged where the measured error is above the ADC's resolution; an ideal error of 0 gives no ratio
+    judged = np.where(rms > RATIO_FLOOR, against, 0.0)
+    worst = int(np.argmax(judged)) if judged.size else 0
+    saturated_ok = share <= MAX_SATURATED_SHARE
+    why_saturated = ""
+    if not saturated_ok and measured.get("resolution"):
+        # the joint the ideal-state loop loads most, relative to its actuator
+        res = measured["resolution"]
+        loads = np.asarray(res["ideal_peak_torque"]) / np.maximum(np.asarray(res["actuator_constant"]), 1e-300)
+        why_saturated = resolution_limit(measured, res["joints"][int(np.argmax(loads))], saturated=True)
+    out = [_gate("measured_loop: saturation", saturated_ok,
                  f"{t['saturated_samples']} of {t['samples']} samples saturated ({100 * share:.3g} %, at most "
-                 f"{100 * MAX_SATURATED_SHARE:g} %)")]
+                 f"{100 * MAX_SATURATED_SHARE:g} %)" + why_saturated)]
     if judged.size:
-        out.append(_gate("measured_loop: error against the ideal state",
-                         bool(np.all(judged <= MAX_ERROR_RATIO_TO_IDEAL)),
-                         f"RMS error {float(judged[worst]):.3g} x the ideal-state loop's on {names[worst]} (at most "
-                         f"{MAX_ERROR_RATIO_TO_IDEAL:g} x; outputs below {RATIO_FLOOR:g} not judged)"))
+        error_ok = bool(np.all(judged <= MAX_ERROR_RATIO_TO_IDEAL))
+        joint = names[worst].split(" (")[0]  # "arm_left_2_joint (rad)" -> the joint
+        out.append(_gate("measured_loop: error against the ideal state", error_ok,
+                         f"RMS error {rms[worst]:.3g} on {names[worst]}, {float(judged[worst]):.3g} x the "
+                         f"ideal-state loop's {ideal[worst]:.3g} and one count's quantization noise "
+                         f"{quant[worst]:.3g} in quadrature (at most {MAX_ERROR_RATIO_TO_IDEAL:g} x; outputs below "
+                         f"{RATIO_FLOOR:g} not judged)"
+                         + ("" if error_ok else resolution_limit(measured, joint))))
     return out
 
 

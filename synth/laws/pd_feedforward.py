@@ -71,6 +71,26 @@ diagonal) or chosen as ``Kp = max(kp_factor k_h, w^2 m_max) I`` and
 ``Kv = max(kv_factor kv_lower_bound, 2 zeta w m_max) I``, with ``w`` the
 option ``bandwidth`` (rad/s). Gains that violate either bound raise
 :class:`synth.errors.DesignError` with the bound.
+
+Coordinates (option ``gain_shape``, ours). The argument above holds for
+any Euler-Lagrange model, and so in the coordinates ``q = S q~`` for a
+constant symmetric positive definite S: ``M~ = S M S``, ``C~ = S C S``,
+``g~ = S g``, ``e~ = S^-1 e``, ``K~ = S K S`` (Properties 1-2 hold for the
+new model). ``gain_shape = "joint_inertia"`` (the default) takes
+``S = diag(M(q_c))^-1/2``, q_c the centre of the certified box (so M~(q_c)
+has a unit diagonal), runs steps 1-2 there, with the constants of the new
+model (``model_bounds(scale=S)``) and the sup norms of ``S^-1 v_d``,
+``S^-1 a_d``, and chooses ``K~p = kp I``, i.e. ``Kp = kp diag(M(q_c))``
+and ``Kv = kv diag(M(q_c))``: each joint's gains in proportion to its own
+inertia. ``"inertia_matrix"`` takes ``S = M(q_c)^-1/2`` (``Kp = kp M(q_c)``,
+coupling included: every mode of the loop at q_c gets the same poles; its
+constants are dearer to certify, every entry depending on every joint, and
+larger on long chains). ``"scalar"`` is the seed's reading (S = I,
+``Kp = kp I``): on a robot whose joints differ in inertia by 100x (a
+Panda's fingers and shoulder) its single kp puts the light joints' poles
+beyond any sampling rate (on the SO-101 and the Talos arm of
+example-robot-data the sampled loop's spectral radius is 87 and 37 at
+1 kHz, where "joint_inertia" gives 0.98).
 """
 
 from __future__ import annotations
@@ -110,6 +130,8 @@ class PDFeedforwardDesign:
     rho_sampled_time: float  # the reference time where it is reached (s)
     box_lo: np.ndarray = None  # the box of q the model constants are certified over (rad or m), option box_margin
     box_hi: np.ndarray = None
+    scale: np.ndarray = None   # S (n, n) of the coordinates q = S q~ the bounds hold in (option gain_shape)
+    gain_shape: str = "scalar"
 
     def summary(self) -> dict:
         return {
@@ -119,6 +141,7 @@ class PDFeedforwardDesign:
             "lyapunov_margin": self.margin, "rate_hz": self.rate_hz, "gains_from": self.gains_from,
             "rho_sampled": self.rho_sampled, "rho_sampled_time": self.rho_sampled_time,
             "certified_box": [np.asarray(self.box_lo).tolist(), np.asarray(self.box_hi).tolist()],
+            "gain_shape": self.gain_shape, "coordinates_S": np.asarray(self.scale, float).tolist(),
         }
 
     def report_lines(self) -> list[str]:
@@ -127,11 +150,15 @@ class PDFeedforwardDesign:
             f"Design procedure of {SOURCE}.",
             "",
             "| quantity | value |", "|---|---|",
+            f"| coordinates of the bounds | q = S q~, " + {"scalar": "S = I (seed 002)",
+                                                        "joint_inertia": "S = diag(M(q_c))^-1/2",
+                                                        "inertia_matrix": "S = M(q_c)^-1/2"}[self.gain_shape]
+            + " at the box's centre q_c |",
             f"| k_M, k_C1, k_C2, k_g | {b.k_M:.4g}, {b.k_C1:.4g}, {b.k_C2:.4g}, {b.k_g:.4g} |",
             f"| box of q the constants are certified over | [{', '.join(f'{v:.3g}' for v in self.box_lo)}] .. "
             f"[{', '.join(f'{v:.3g}' for v in self.box_hi)}] |",
-            f"| eig(M) range over that box | [{b.m_min:.4g}, {b.m_max:.4g}] kg m^2 |",
-            f"| sup ‖q̇_d‖, sup ‖q̈_d‖ | {self.v_sup:.4g} rad/s, {self.a_sup:.4g} rad/s² |",
+            f"| eig(M~) range over that box | [{b.m_min:.4g}, {b.m_max:.4g}] |",
+            f"| sup ‖q̇~_d‖, sup ‖q̈~_d‖ | {self.v_sup:.4g}, {self.a_sup:.4g} |",
             f"| bound λmin(Kp) > k_h (uniqueness) | {self.k_h:.4g} N m/rad |",
             f"| bound λmin(Kv) (local exp. stability, for this Kp) | {self.kv_min:.4g} N m s/rad |",
             f"| chosen Kp ({self.gains_from}) | diag({', '.join(f'{v:.4g}' for v in np.diag(self.Kp))}) |",
@@ -261,6 +288,15 @@ OPTIONS = Schema(
            "reference's, so that r(k) rounded to float32 on the board stays inside it (without, the peak sample "
            "sits on the boundary and rounds out by an ulp); k_h and the gains are checked with them (ours)",
            low=0.0, high=1.0),
+    Option("gain_shape", "joint_inertia", "-", "the coordinates of Kelly's bounds and the shape of the chosen gains: "
+           "'joint_inertia' (q = S q~, S = diag(M(q_c))^-1/2 at the certified box's centre q_c: Kp = kp diag(M(q_c)), "
+           "Kv = kv diag(M(q_c)), each joint's gains in proportion to its inertia; ours), 'inertia_matrix' (S = "
+           "M(q_c)^-1/2: Kp = kp M(q_c), coupling included; ours) or 'scalar' (seed 002's Kp = kp I); given kp and "
+           "kv are checked in the same coordinates", kind="str", choices=("joint_inertia", "inertia_matrix", "scalar")),
+    Option("bound_norms", "tight", "-", "Kelly's constants: 'entrywise' (n^2 max|dM_ij/dq_k|, ..., the "
+           "textbook's, seed 002) or 'tight' (each the smaller of that and the supremum of the Frobenius norm of "
+           "the same tensor, which bounds the same multilinear map: 40-300x smaller on 6-9 joint arms; ours)",
+           kind="str", choices=("entrywise", "tight")),
     Option("check_sampled", True, "-", "refuse gains whose loop, sampled at rate_hz with a zero-order hold and "
            "linearised about the reference, is unstable (ours)", kind="bool"),
     # the default box: Kelly's constants over the whole joint box grow with every pose the robot could take
@@ -305,25 +341,41 @@ def design(plant, *, rate_hz: float, **options) -> PDFeedforwardDesign:
         raise ValueError(f"pd_feedforward: reference must be a synth.references.JointTrajectory (the design "
                          f"file's [reference] table), got {type(reference).__name__}")
     n = plant.nq
-    v_sup, a_sup = (v * (1.0 + opt["sup_headroom"]) for v in reference.sup_norms(rate_hz))
     if opt["box_margin"] < 0.0:  # the seed's reading: the whole joint box
         from plants.model import configuration_box
 
         box_lo, box_hi = configuration_box(plant)
-        bounds = model_bounds(plant)
+        box = None
     else:
         box_lo, box_hi = reference_box(plant, reference, rate_hz, opt["box_margin"])
-        bounds = model_bounds(plant, box=(box_lo, box_hi))
+        box = (box_lo, box_hi)
+    if opt["gain_shape"] == "inertia_matrix":  # module docstring, "Coordinates"
+        Mc = np.array(plant.mass_matrix(0.5 * (np.asarray(box_lo) + np.asarray(box_hi))), dtype=float)
+        lam, U = np.linalg.eigh(0.5 * (Mc + Mc.T))
+        scale = (U / np.sqrt(lam)) @ U.T  # M(q_c)^-1/2
+    elif opt["gain_shape"] == "joint_inertia":
+        Mc = np.array(plant.mass_matrix(0.5 * (np.asarray(box_lo) + np.asarray(box_hi))), dtype=float)
+        scale = np.diag(1.0 / np.sqrt(np.diag(Mc)))
+    else:
+        scale = np.eye(n)
+    bounds = model_bounds(plant, box=box, scale=None if opt["gain_shape"] == "scalar" else scale,
+                          norms=opt["bound_norms"])
+    v_sup, a_sup = (v * (1.0 + opt["sup_headroom"]) for v in scaled_sup_norms(reference, rate_hz, scale))
     k_h = bounds.k_M * a_sup + bounds.k_C2 * v_sup ** 2 + bounds.k_g
+    S = scale  # K~ = S K S; the physical gains are K = S^-1 K~ S^-1
+    S_inv2 = np.linalg.inv(S @ S)  # M(q_c) (inertia) or I (scalar)
+    S_inv2 = 0.5 * (S_inv2 + S_inv2.T)
     if bandwidth is None:  # derived from the rate, the board's estimator and the robot (default_bandwidth)
         bandwidth = default_bandwidth(rate_hz, zeta, bounds.m_min, bounds.m_max)
     if kp is None:
-        Kp = np.eye(n) * max(kp_factor * k_h, bandwidth ** 2 * bounds.m_max)
-        gains_from = f"chosen: max({kp_factor} k_h, w² m_max), w = {bandwidth:.4g} rad/s"
+        Kp = max(kp_factor * k_h, bandwidth ** 2 * bounds.m_max) * S_inv2
+        gains_from = (f"chosen: max({kp_factor} k_h, w² m_max), w = {bandwidth:.4g} rad/s"
+                      + {"scalar": "", "joint_inertia": ", times M_ii(q_c) per joint",
+                         "inertia_matrix": ", times M(q_c)"}[opt["gain_shape"]])
     else:
         Kp = _diag_gain("kp", kp, n)
         gains_from = "given"
-    kp_min = float(np.min(np.diag(Kp)))
+    kp_min = float(np.linalg.eigvalsh(S @ Kp @ S).min())
     if kp_min <= k_h:
         raise DesignError(
             f"lambda_min(Kp) = {kp_min:.4g} is not above the equilibrium-uniqueness bound "
@@ -336,11 +388,12 @@ def design(plant, *, rate_hz: float, **options) -> PDFeedforwardDesign:
             "the Lyapunov test of seed 002 Sec. III-B for it (it needs lambda_min(Kp) > 2 k_h at least); raise kp "
             "(or kp_factor) or slow the desired trajectory")
     if kv is None:
-        Kv = np.eye(n) * max(kv_factor * kv_min, 2 * zeta * bandwidth * bounds.m_max)
+        Kv = max(kv_factor * kv_min, 2 * zeta * bandwidth * bounds.m_max) * S_inv2
     else:
         Kv = _diag_gain("kv", kv, n)
     kvd = np.diag(Kv)
-    margin, eps = stability_margin(kp_min, kvd.min(), kvd.max(), bounds=bounds, k_h=k_h, v_sup=v_sup)
+    kvs = np.linalg.eigvalsh(S @ Kv @ S)
+    margin, eps = stability_margin(kp_min, kvs.min(), kvs.max(), bounds=bounds, k_h=k_h, v_sup=v_sup)
     if margin <= 0:
         raise DesignError(
             f"Kv = diag({', '.join(f'{v:.4g}' for v in kvd)}) is not certified locally exponentially stable "
@@ -353,18 +406,30 @@ def design(plant, *, rate_hz: float, **options) -> PDFeedforwardDesign:
             f"diag({', '.join(f'{v:.4g}' for v in kvd)}) satisfy the Kelly bounds but the loop sampled at "
             f"{rate_hz:g} Hz is unstable (spectral radius {rho:.4g} >= 1 at t = {rho_t:.3g} s of the reference, "
             "linearised with a zero-order hold). The limit: the lightest inertia over the certified box, m_min = "
-            f"{bounds.m_min:.3g} kg m^2, sees the velocity-loop pole Kv/m_min = {kvd.max() / bounds.m_min:.4g} rad/s "
-            f"and Kp/m_min = {np.diag(Kp).max() / bounds.m_min:.4g} 1/s^2 against 2 rate_hz = {2 * rate_hz:g} 1/s "
+            f"{bounds.m_min:.3g} (of M~, {opt['gain_shape']} coordinates), sees the velocity-loop pole Kv~/m_min = "
+            f"{kvs.max() / bounds.m_min:.4g} rad/s and Kp~/m_min = {np.linalg.eigvalsh(S @ Kp @ S).max() / bounds.m_min:.4g} "
+            f"1/s^2 against 2 rate_hz = {2 * rate_hz:g} 1/s "
             f"and rate_hz^2 = {rate_hz ** 2:g} 1/s^2; Kelly's bounds ask lambda_min(Kp) > k_h = {k_h:.4g} N m/rad "
             f"and kv > {kv_min:.4g} N m s/rad (k_M {bounds.k_M:.3g}, k_C1 {bounds.k_C1:.3g}, k_C2 {bounds.k_C2:.3g}, "
-            f"k_g {bounds.k_g:.3g}, sup|v_d| {v_sup:.3g} rad/s, sup|a_d| {a_sup:.3g} rad/s^2). Raise rate_hz, slow "
+            f"k_g {bounds.k_g:.3g}, sup|v~_d| {v_sup:.3g}, sup|a~_d| {a_sup:.3g}). Raise rate_hz, slow "
             f"the reference, narrow box_margin (now {opt['box_margin']:g} rad), or pass check_sampled = false to run "
             "it anyway")
     return PDFeedforwardDesign(plant=plant, Kp=Kp, Kv=Kv, bounds=bounds, v_sup=float(v_sup), a_sup=float(a_sup),
                                k_h=float(k_h), kv_min=float(kv_min), eps=eps, margin=margin,
                                rate_hz=float(rate_hz), gains_from=gains_from, rho_sampled=rho,
                                rho_sampled_time=rho_t, box_lo=np.asarray(box_lo, float),
-                               box_hi=np.asarray(box_hi, float))
+                               box_hi=np.asarray(box_hi, float), scale=scale, gain_shape=opt["gain_shape"])
+
+
+def scaled_sup_norms(reference, rate_hz: float, S) -> tuple:
+    """sup_k ||S^-1 v_d(k)|| and sup_k ||S^-1 a_d(k)|| at the loop rate: the sup norms of the reference in the
+    coordinates q = S q~ of the bounds (module docstring, "Coordinates")."""
+    from synth.references.joint_trajectory import loop_times
+
+    _, V, A = reference.samples(loop_times(reference.duration, rate_hz))
+    W = np.linalg.inv(np.asarray(S, float))
+    return (float(np.linalg.norm(np.asarray(V) @ W.T, axis=1).max()),
+            float(np.linalg.norm(np.asarray(A) @ W.T, axis=1).max()))
 
 
 def law(design: PDFeedforwardDesign) -> Law:
@@ -429,7 +494,8 @@ def _bounds_margin(design: PDFeedforwardDesign, q, qd, vd, ad, m):
     ||v_d||, ||a_d|| within those sup norms. The margin is the smallest of
     the normalised slacks ``1 - |2 q_i - (lo_i + hi_i)| / (hi_i - lo_i)``
     (q and q_d, joints with a finite range), ``1 - ||v_d|| / sup||v_d||``
-    and ``1 - ||a_d|| / sup||a_d||``: 1 at the centre, 0 on the boundary.
+    and ``1 - ||a_d|| / sup||a_d||`` (v_d and a_d in the coordinates of the
+    bounds, ``S^-1 v_d``): 1 at the centre, 0 on the boundary.
     A zero sup norm (a constant reference) gives ``-||v_d||`` (inside only
     at 0). It does not cover the local part of the proof (the cubic term of
     dV/dt is dominated only near e = de = 0, with no computable radius):
@@ -444,7 +510,9 @@ def _bounds_margin(design: PDFeedforwardDesign, q, qd, vd, ad, m):
             continue  # an unbounded joint (or a box of zero width, which no margin can measure): the constants are certified over one turn of a periodic model
         c, w = lo[i] + hi[i], hi[i] - lo[i]
         slacks += [1.0 - m.fabs(2.0 * q[i] - c) / w, 1.0 - m.fabs(2.0 * qd[i] - c) / w]
+    W = np.linalg.inv(np.asarray(design.scale if design.scale is not None else np.eye(plant.nq), float))
     for vec, sup in ((vd, design.v_sup), (ad, design.a_sup)):
+        vec = ca.mtimes(ca.DM(W), vec) if m is ca else W @ vec  # S^-1 v_d: the coordinates of the bounds
         norm = m.sqrt(m.dot(vec, vec))
         slacks.append(1.0 - norm / sup if sup > 0.0 else -norm)
     out = slacks[0]
@@ -460,9 +528,10 @@ def _numpy_certificate(design: PDFeedforwardDesign):
     lo, hi = _certified_box(design)
     bounded = np.isfinite(lo) & np.isfinite(hi) & (hi > lo)
     half = (hi - lo)[bounded] / 2.0
+    W = np.linalg.inv(np.asarray(design.scale if design.scale is not None else np.eye(n), float))
 
     def norm_slack(vec, sup):
-        norm = float(np.linalg.norm(vec))
+        norm = float(np.linalg.norm(W @ vec))
         return 1.0 - norm / sup if sup > 0.0 else -norm
 
     def margin(x, r, z):

@@ -189,6 +189,13 @@ def _up(x, ulps=1):
     return x
 
 
+def _up_sum_squares(x, terms: int):
+    """An upper bound of a float sum of ``terms`` squares of non-negative bounds: each square and each
+    addition rounds by at most half an ulp of the (growing, non-negative) partial sum, so the computed sum is
+    within ``terms`` ulps of the exact one (Higham 2002, sec. 4.2); one more rounded up."""
+    return _up(x * (1.0 + (terms + 1) * np.finfo(float).eps))
+
+
 def _imul(alo, ahi, blo, bhi):
     p1, p2, p3, p4 = alo * blo, alo * bhi, ahi * blo, ahi * bhi
     return (_down(np.minimum(np.minimum(p1, p2), np.minimum(p3, p4))),
@@ -410,8 +417,11 @@ def _one_period(prog, lo, hi):
     return lo, hi
 
 
-def _bnb_sup_abs(flat: ca.SX, qs: ca.SX, lo, hi, lower: float) -> tuple:
+def _bnb_sup_abs(flat: ca.SX, qs: ca.SX, lo, hi, lower: float, *, sum_squares: bool = False) -> tuple:
     """Branch and bound of max |flat_i| over the box of the symbols ``qs`` (all of which flat depends on).
+
+    ``sum_squares``: of the sum of flat_i^2 instead (each box bounded by the
+    sum of its entries' squared bounds).
 
     Stops when every box's bound is within CERT_TIGHT_REL of the best value
     found at a point, or when the budget (CERT_MAX_BOXES at once,
@@ -427,9 +437,11 @@ def _bnb_sup_abs(flat: ca.SX, qs: ca.SX, lo, hi, lower: float) -> tuple:
     while True:
         elo, ehi, clo, chi = enclose(blo, bhi)
         evaluated += blo.shape[1]
-        ub = np.maximum(np.abs(elo), np.abs(ehi)).max(axis=0)  # per box
+        ub = np.maximum(np.abs(elo), np.abs(ehi))
+        ub = _up_sum_squares((ub * ub).sum(axis=0), ub.shape[0]) if sum_squares else ub.max(axis=0)  # per box
         # a value the supremum certainly reaches: |f| at a midpoint is at least the enclosure's distance from 0
-        best_point = max(best_point, float(np.maximum(np.maximum(clo, -chi), 0.0).max()))
+        at = np.maximum(np.maximum(clo, -chi), 0.0)
+        best_point = max(best_point, float((at * at).sum(axis=0).max() if sum_squares else at.max()))
         open_ = ub > best_point * (1 + CERT_TIGHT_REL)
         if np.any(~open_):
             settled = max(settled, float(ub[~open_].max()))
@@ -441,8 +453,12 @@ def _bnb_sup_abs(flat: ca.SX, qs: ca.SX, lo, hi, lower: float) -> tuple:
         blo, bhi = _split(blo[:, open_], bhi[:, open_])
 
 
-def certified_sup_abs(expr: ca.SX, q: ca.SX, lo, hi, *, lower: float = 0.0) -> tuple:
+def certified_sup_abs(expr: ca.SX, q: ca.SX, lo, hi, *, lower: float = 0.0, frobenius: bool = False) -> tuple:
     """An upper bound of max over q in [lo, hi] of max_i |expr_i(q)| (branch and bound on intervals).
+
+    ``frobenius``: of ``sqrt(sum_i expr_i(q)^2)`` instead (the square root of
+    the sum over the groups below of each group's bound: a group's supremum
+    is over its own joints, so the sum bounds the supremum of the total).
 
     The entries are grouped by the joints they depend on, and each group is
     bounded over the box of those joints only (an entry that does not
@@ -464,23 +480,30 @@ def certified_sup_abs(expr: ca.SX, q: ca.SX, lo, hi, *, lower: float = 0.0) -> t
         The certified upper bound and the number of sub-boxes evaluated.
     """
     flat = ca.vec(ca.SX(expr))
+    # the joints each entry depends on, from one structural Jacobian (depends_on per entry and joint is
+    # quadratic in the graph's size)
+    sp = ca.jacobian_sparsity(flat, q)
+    deps = [[] for _ in range(flat.shape[0])]
+    for r, c in zip(sp.row(), sp.get_col()):
+        deps[r].append(c)
     groups = {}
     for i in range(flat.shape[0]):
         e = flat[i]
         if e.is_zero():
             continue
-        groups.setdefault(_dependent_joints(e, q), []).append(e)
+        groups.setdefault(tuple(sorted(deps[i])), []).append(e)
     best, evaluated = 0.0, 0
     for dims, entries in groups.items():
         if not dims:  # constants
-            best = max(best, float(np.abs(np.array(ca.evalf(ca.vertcat(*entries)))).max()))
+            c = np.abs(np.array(ca.evalf(ca.vertcat(*entries)), dtype=float))
+            best = _up_sum_squares(best + float((c * c).sum()), c.size + 1) if frobenius else max(best, float(c.max()))
             continue
         qs = ca.vertcat(*[q[i] for i in dims])  # elements of a symbolic vector are symbols themselves
         sub = ca.vertcat(*entries)
         blo, bhi = _sub_box(lo, hi, dims)
-        ub, nb = _bnb_sup_abs(sub, qs, blo, bhi, lower)
-        best, evaluated = max(best, ub), evaluated + nb
-    return best, evaluated
+        ub, nb = _bnb_sup_abs(sub, qs, blo, bhi, 0.0 if frobenius else lower, sum_squares=frobenius)
+        best, evaluated = (_up(best + ub) if frobenius else max(best, ub)), evaluated + nb
+    return (_up(float(np.sqrt(best)), 2) if frobenius else best), evaluated
 
 
 #: relative slack for the floating-point eigenvalues of the midpoint matrices and the
@@ -596,7 +619,8 @@ def _digest(plant, *args) -> str:
     return hashlib.sha256(pickle.dumps(data, protocol=4)).hexdigest()
 
 
-def model_bounds(plant, *, grid: int = 21, samples: int = 4000, seed: int = 0, box=None) -> ModelBounds:
+def model_bounds(plant, *, grid: int = 21, samples: int = 4000, seed: int = 0, box=None,
+                 scale=None, norms: str = "entrywise") -> ModelBounds:
     """Certified k_M, k_C1, k_C2, k_g and range of eig(M) over a box of q, with the sampled ones.
 
     A pure function of the model, its joint box and the options; computed
@@ -615,6 +639,18 @@ def model_bounds(plant, *, grid: int = 21, samples: int = 4000, seed: int = 0, b
         certified over, inside the joint box (e.g. the box a reference
         visits, :func:`reference_box`); default: the whole joint box
         (``plants.model.configuration_box``).
+    scale : array_like, optional
+        S (n, n), symmetric positive definite: the constants of the model in
+        the coordinates ``q = S q~``: ``M~ = S M S``, ``C~ = S C S``,
+        ``g~ = S g``, an Euler-Lagrange model with Properties 1-2 (``d/dq~ =
+        (d/dq) S``). The box stays in q. Default: I (q itself).
+    norms : {"entrywise", "tight"}
+        "entrywise": the constants of the module docstring, n^p times the
+        largest entry. "tight": each the smaller of that and the supremum of
+        the Frobenius norm of the same tensor (dM, the Christoffel symbols,
+        their derivatives, dg), which bounds the norm of the multilinear map
+        of each Property-2 inequality and is at most n^p max|entry| (its
+        sampled estimate beside it the same way).
 
     Returns
     -------
@@ -634,9 +670,20 @@ def model_bounds(plant, *, grid: int = 21, samples: int = 4000, seed: int = 0, b
                 or not np.all(box[0] <= box[1]) or np.any(box[0] < full_lo) or np.any(box[1] > full_hi)):
             raise ValueError(f"model_bounds: box must be (lo, hi) of {plant.nq} joints, lo <= hi, inside the joint "
                              f"box [{full_lo.tolist()}, {full_hi.tolist()}]")
-    key = _digest(plant, grid, samples, seed, None if box is None else tuple(b.tolist() for b in box))
+    if scale is not None:
+        scale = np.asarray(scale, dtype=float)
+        if (scale.shape != (plant.nq, plant.nq) or not np.all(np.isfinite(scale))
+                or not np.allclose(scale, scale.T, rtol=0, atol=1e-12 * np.abs(scale).max())
+                or np.linalg.eigvalsh(0.5 * (scale + scale.T)).min() <= 0):
+            raise ValueError(f"model_bounds: scale must be a symmetric positive definite {plant.nq} x {plant.nq} "
+                             "matrix (the S of q = S q~)")
+    if norms not in ("entrywise", "tight"):
+        raise ValueError(f"model_bounds: norms must be 'entrywise' or 'tight', got {norms!r}")
+    key = _digest(plant, grid, samples, seed, None if box is None else tuple(b.tolist() for b in box),
+                  None if scale is None else scale.tolist(), norms)
     if key not in _COMPUTED:
-        _COMPUTED[key] = _model_bounds(plant, grid=grid, samples=samples, seed=seed, box=box)
+        _COMPUTED[key] = _model_bounds(plant, grid=grid, samples=samples, seed=seed, box=box, scale=scale,
+                                       norms=norms)
     return _COMPUTED[key]
 
 
@@ -672,20 +719,24 @@ def reference_box(plant, reference, rate_hz: float, margin: float) -> tuple:
     return np.maximum(lo, full_lo), np.minimum(hi, full_hi)
 
 
-def _model_bounds(plant, *, grid: int, samples: int, seed: int, box=None) -> ModelBounds:
+def _model_bounds(plant, *, grid: int, samples: int, seed: int, box=None, scale=None,
+                  norms: str = "entrywise") -> ModelBounds:
     n = plant.nq
     rng = np.random.default_rng(seed)
     q = ca.SX.sym("q", n)
-    M = plant.mass_matrix(q)
-    g = plant.gravity_torque(q)
-    dM = ca.jacobian(ca.vec(M), q)  # (n*n, n)
+    S = ca.DM(np.eye(n) if scale is None else scale)
+    # q = S q~: M~(q~) = S M S, g~ = S g, and d/dq~ = (d/dq) S (model_bounds, scale)
+    M = ca.mtimes([S, plant.mass_matrix(q), S])
+    g = ca.mtimes(S, plant.gravity_torque(q))
+    dMq = ca.jacobian(ca.vec(M), q)  # (n*n, n): the gradient in q, for the eigenvalue ascent
+    dM = ca.mtimes(dMq, S)
     # Christoffel symbols c[i][j][k] = 1/2 (dM_kj/dq_i + dM_ki/dq_j - dM_ij/dq_k)
     def dMij_dqk(i, j, k):
         return dM[i + j * n, k]
     chris = ca.vertcat(*[0.5 * (dMij_dqk(k, j, i) + dMij_dqk(k, i, j) - dMij_dqk(i, j, k))
                          for i in range(n) for j in range(n) for k in range(n)])
-    dchris = ca.jacobian(chris, q)
-    dg = ca.jacobian(g, q)
+    dchris = ca.mtimes(ca.jacobian(chris, q), S)
+    dg = ca.mtimes(ca.jacobian(g, q), S)
     # one turn of a continuous joint: the model is 2 pi-periodic in it
     lo, hi = configuration_box(plant) if box is None else box
     kw = dict(grid=grid, samples=samples, rng=rng)
@@ -694,7 +745,7 @@ def _model_bounds(plant, *, grid: int, samples: int, seed: int, box=None) -> Mod
                "k_C2": n ** 3 * _sup_abs(dchris, q, lo, hi, **kw), "k_g": n * _sup_abs(dg, q, lo, hi, **kw)}
     # eigenvalue range of M: sampled (M > 0 is checked there), then refined like the maxima above
     fM = ca.Function("M", [q], [M])
-    fdM = ca.Function("dM", [q], [dM])
+    fdM = ca.Function("dM", [q], [dMq])
     if n <= 3:
         axes = [np.linspace(lo[i], hi[i], min(grid, 21)) for i in range(n)]
         pts = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, n)
@@ -714,6 +765,14 @@ def _model_bounds(plant, *, grid: int, samples: int, seed: int, box=None) -> Mod
     for key, expr in (("k_M", dM), ("k_C1", chris), ("k_C2", dchris), ("k_g", dg)):
         ub, nb = certified_sup_abs(expr, q, lo, hi, lower=sampled[key] / scale[key])
         certified[key], boxes[key] = scale[key] * ub, nb
+        if norms == "tight":
+            # the multilinear map's norm is at most its tensor's Frobenius norm, itself at most n^p max|entry|
+            flat = ca.vec(ca.SX(expr))
+            fro_sampled = float(np.sqrt(_sup_abs(ca.sumsqr(flat), q, lo, hi, **kw)))
+            fro, nb = certified_sup_abs(expr, q, lo, hi, frobenius=True)
+            boxes[key + "_frobenius"] = nb
+            certified[key] = min(certified[key], fro)
+            sampled[key] = min(sampled[key], fro_sampled)
     m_min, m_max, boxes["eig"] = certified_eig_range(M, q, lo, hi, lower_min=sampled["m_min"],
                                                      upper_max=sampled["m_max"])
     eig_certified = bool(m_min > 0)

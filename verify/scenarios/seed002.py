@@ -82,7 +82,8 @@ def bounds_figures(design) -> dict:
     def k_h(c):
         return c["k_M"] * design.a_sup + c["k_C2"] * design.v_sup ** 2 + c["k_g"]
 
-    kp_min = float(np.linalg.eigvalsh(np.asarray(design.Kp, float)).min())
+    S = np.asarray(design.scale if getattr(design, "scale", None) is not None else np.eye(len(design.Kp)), float)
+    kp_min = float(np.linalg.eigvalsh(S @ np.asarray(design.Kp, float) @ S).min())  # K~p = S Kp S, the bounds' coordinates
     return {"certified": cert, "sampled": samp, "certified_over_sampled": {k: cert[k] / samp[k] for k in names},
             "eig_certified": bool(b.eig_certified), "kp_min": kp_min, "k_h_certified": k_h(cert),
             "k_h_sampled": k_h(samp), "kp_above_certified_k_h": bool(kp_min > k_h(cert))}
