@@ -60,7 +60,7 @@ BOARD_BITS = sum(spec.BOARD_STATUS_BITS)
 #: adaptation works), otherwise the family defaults.
 LAWS = {
     "blf": ("blf", ("biped6", {}), 1000.0, {"k0": [-1200.0] * 6 + [-50.0] * 6}),
-    "pid": ("pid", ("biped6", {}), 1000.0, {}),
+    "pid": ("pid", ("biped6", {}), 1000.0, {"gain_shape": "joint"}),  # per joint: the z range of the closed form
     "hinf_block": ("hinf_block", ("arm3", {}), 100.0, {}),
     "lmi": ("lmi_output_feedback", ("cart_table", {"dt": 0.2, "zc": 0.48}), 5.0, {"step": 0.09}),
     "preview": ("preview", ("cart_table", {"dt": 0.2, "zc": 0.48}), 5.0, {"n_preview": 10}),
@@ -590,7 +590,7 @@ def test_pid_integral_settles_inside_its_range(built):
 
 def _pid_ki(b):
     fam = synth.family("pid")
-    return fam.design(b.plant, rate_hz=LAWS["pid"][2], **LAWS["pid"][3]).Ki
+    return np.diag(fam.design(b.plant, rate_hz=LAWS["pid"][2], **LAWS["pid"][3]).Ki)
 
 
 # ------------------------------------------------------- the target build

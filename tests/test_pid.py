@@ -35,7 +35,8 @@ def plant():
 
 @pytest.fixture(scope="module")
 def design(plant):
-    return pid.design(plant, rate_hz=RATE)
+    """Per-joint gains (gain_shape "joint", designs/biped6_pid.toml's): the closed forms below are per joint."""
+    return pid.design(plant, rate_hz=RATE, gain_shape="joint")
 
 
 @pytest.fixture(scope="module")
@@ -49,7 +50,7 @@ def test_tuning_places_triple_pole(design, plant):
     assert np.allclose(design.inertia, m, rtol=tolerances.MODEL_REL_F64)
     w = design.omega
     for i in range(plant.nq):
-        got = np.array([m[i], design.Kd[i], design.Kp[i], design.Ki[i]]) / m[i]
+        got = np.array([m[i], design.Kd[i, i], design.Kp[i, i], design.Ki[i, i]]) / m[i]
         assert np.allclose(got, np.poly([-w, -w, -w]), rtol=STEP_REL)  # Kd/m, Kp/m, Ki/m in closed form
     assert np.allclose(design.Tt, np.sqrt(3.0) / w)
 
@@ -76,9 +77,10 @@ def test_back_calculation_equilibrium(design, law):
     z = np.zeros(6)
     for _ in range(3000):
         _, z = law.evaluate(x, r, z)
-    z_star = (design.u_max - design.Kp * e + design.Ki * design.Tt * e) / design.Ki
+    kp, ki = np.diag(design.Kp), np.diag(design.Ki)
+    z_star = (design.u_max - kp * e + ki * design.Tt * e) / ki
     assert np.allclose(z, z_star, rtol=EQUILIBRIUM_REL)
-    law_nw = pid.law(pid.design(design.plant, rate_hz=RATE, anti_windup=False))
+    law_nw = pid.law(pid.design(design.plant, rate_hz=RATE, anti_windup=False, gain_shape="joint"))
     z = np.zeros(6)
     for _ in range(2000):
         _, z = law_nw.evaluate(x, r, z)
@@ -116,9 +118,9 @@ def test_default_omega_keeps_the_coupled_loops_fastest_pole_at_the_board_filter(
     assert pid.ESTIMATOR_CUTOFF_DIVISOR == DEFAULT_CUTOFF_DIVISOR
     M = PinocchioDynamics(plant).M(0.5 * np.add(*configuration_box(plant)))
     n = plant.nq
-    d = pid.design(plant, rate_hz=RATE, omega=7.0)
+    d = pid.design(plant, rate_hz=RATE, omega=7.0, gain_shape="joint")
     Z, I, W = np.zeros((n, n)), np.eye(n), np.linalg.inv(M)
-    A = np.block([[Z, I, Z], [-W @ np.diag(d.Kp), -W @ np.diag(d.Kd), -W @ np.diag(d.Ki)], [I, Z, Z]])
+    A = np.block([[Z, I, Z], [-W @ d.Kp, -W @ d.Kd, -W @ d.Ki], [I, Z, Z]])
     fastest = np.abs(np.linalg.eigvals(A)).max()
     assert fastest == pytest.approx(7.0 * pid.coupled_pole_ratio(M), rel=1e-6)
     w_est = 2 * np.pi * RATE / DEFAULT_CUTOFF_DIVISOR
@@ -136,6 +138,54 @@ def test_gravity_sag_beyond_the_joint_range_is_refused_naming_omega():
 
     so101 = plants.load_urdf(erd_urdf("so_arm_description/urdf/so101.urdf"))
     with pytest.raises(DesignError, match=r"joint '.*' would sag .* The limit: omega = .* raise omega"):
-        pid.design(so101, rate_hz=RATE)
+        pid.design(so101, rate_hz=RATE, gain_shape="joint")
     t = np.linspace(0.0, 5.0, 200001)  # the sag formula against the impulse response t^2 e^{-t} / 2 (omega = m = 1)
     assert np.max(t ** 2 * np.exp(-t) / 2) == pytest.approx(2 * np.exp(-2.0), rel=1e-6)
+
+
+def test_inertia_matrix_gains_give_every_mode_the_triple_pole():
+    """Default gain_shape "inertia_matrix": Kp = 3 omega^2 M(q_mid) (M from Pinocchio's crba), so the loop
+    linearised there, M s^3 + Kd s^2 + Kp s + Ki, has all 3n poles at -omega (a triple root of each mode:
+    found to ~eps^(1/3)), where per-joint gains on the SO-101 (whose wrist and gripper are coupled) put the
+    fastest pole at omega sigma_max; its default omega then reaches the 20 rad/s cap and the gripper's
+    gravity sag is within the range (per-joint: refused)."""
+    import pinocchio as pin
+    from plants.model import configuration_box
+    from tests.foreign_robots import erd_urdf
+
+    so101 = plants.load_urdf(erd_urdf("so_arm_description/urdf/so101.urdf"))
+    q_mid = 0.5 * np.add(*configuration_box(so101))
+    M = pin.crba(so101.pin_model, so101.pin_model.createData(), q_mid)
+    M = np.triu(M) + np.triu(M, 1).T
+    d = pid.design(so101, rate_hz=RATE)
+    assert d.gain_shape == "inertia_matrix" and d.omega == pid.OMEGA_CAP
+    np.testing.assert_allclose(d.Kp, 3 * d.omega ** 2 * M, rtol=1e-9, atol=1e-12 * np.abs(d.Kp).max())
+    n = so101.nq
+    Z, I, W = np.zeros((n, n)), np.eye(n), np.linalg.inv(M)
+    A = np.block([[Z, I, Z], [-W @ d.Kp, -W @ d.Kd, -W @ d.Ki], [I, Z, Z]])
+    np.testing.assert_allclose(np.linalg.eigvals(A), -d.omega, rtol=1e-4)
+    assert pid.coupled_pole_ratio(M) > 5.0  # per-joint gains: a mode far faster than omega
+
+
+def test_inertia_matrix_integral_stays_in_its_range_under_saturation():
+    """The z range of coupled gains (module docstring, "Range of z": y = Ki z boxed, mapped back by Ki^-1):
+    driven by errors at the joint range's ends and velocity errors at twice the limits, with the output
+    saturated, z never leaves it; and the CasADi step agrees with the numpy step."""
+    from tests.foreign_robots import erd_urdf
+
+    so101 = plants.load_urdf(erd_urdf("so_arm_description/urdf/so101.urdf"))
+    law = pid.law(pid.design(so101, rate_hz=RATE))
+    n = so101.nq
+    rng = np.random.default_rng(3)
+    lo, hi, vmax = np.asarray(so101.q_min), np.asarray(so101.q_max), np.asarray(so101.v_max)
+    z = np.zeros(n)
+    for k in range(20000):
+        if k % 500 == 0:  # a new worst-case corner every half second
+            q, qd = np.where(rng.random(n) < 0.5, lo, hi), np.where(rng.random(n) < 0.5, lo, hi)
+            v, vd = vmax * rng.choice([-1, 1], n), vmax * rng.choice([-1, 1], n)
+        x, r = np.r_[q, v], np.r_[qd, vd, np.zeros(n)]
+        u_c, z_c = law.evaluate(x, r, z)
+        u_r, z_r = law.numpy_step(x, r, z)
+        assert np.allclose(z_c, z_r, rtol=STEP_REL, atol=STEP_REL * max(1.0, np.abs(z_r).max()))
+        z = np.asarray(z_r)
+        assert law.z_in_range(z), (k, z, law.z_min, law.z_max)
