@@ -25,8 +25,11 @@ from tests.foreign_robots import erd_urdf
 from verify import bench_scaling
 
 #: second difference of the graph sizes over the first (ours: 0 for a graph that is exactly linear in the
-#: blocks; ~2 % is seen, from CasADi folding constants differently at the first block's joints)
-LINEAR_TOL = 0.05
+#: blocks; up to ~5 % is seen, from CasADi folding constants differently at the first block's joints: 10 of
+#: 190 instructions for the pid step's RNEA at its constant mid-range configuration). A quadratic part gives
+#: 18 a / (45 a + 3 b) <= 0.4 of its own (s = a n^2 + b n) and a cubic more; the matrix form of the
+#: hinf_continuous terms measures 0.74, pid's dense gain matrices 0.31
+LINEAR_TOL = 0.1
 CHAIN_JOINTS = (3, 6, 9)
 #: CasADi step vs numpy step (Pinocchio's matrices), double precision, relative to max(1, |u|)
 #: (the same equations evaluated in another order: ~1e-13 observed)
@@ -99,7 +102,7 @@ def test_step_graph_grows_linearly_with_the_joints(chains, family):
 
 def test_the_linearity_test_refuses_the_matrix_form(chains):
     sizes = {n: matrix_form_size(plant) for n, plant in chains.items()}
-    assert second_difference(sizes) > 10 * LINEAR_TOL, sizes
+    assert second_difference(sizes) > 5 * LINEAR_TOL, sizes
 
 
 @pytest.fixture(scope="module")

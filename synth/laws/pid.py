@@ -143,6 +143,8 @@ class PIDDesign:
         Diagonal of M at the middle of the joint ranges.
     G : numpy.ndarray (n, n)
         The gain shape (option ``gain_shape``): M or its diagonal there.
+    q_mid : numpy.ndarray (n,)
+        Where G is taken.
     Kp, Ki, Kd : numpy.ndarray (n, n)
     Tt : numpy.ndarray (n,)
         Back-calculation tracking time (s); inf without anti-windup.
@@ -157,6 +159,7 @@ class PIDDesign:
     omega: float
     inertia: np.ndarray
     G: np.ndarray
+    q_mid: np.ndarray
     Kp: np.ndarray
     Ki: np.ndarray
     Kd: np.ndarray
@@ -243,7 +246,7 @@ def design(plant, *, rate_hz: float, **options) -> PIDDesign:
     # Ti = Kp / Ki = 3 / omega, Td = Kd / Kp = 1 / omega whatever G: Tt = sqrt(Ti Td) per joint
     Tt = np.full(len(m), np.sqrt(3.0) / omega) if opt["anti_windup"] else np.full(len(m), np.inf)
     tau = np.asarray(plant.tau_max, float)
-    return PIDDesign(plant=plant, period=1.0 / rate_hz, omega=omega, inertia=m, G=G, Kp=Kp, Ki=Ki, Kd=Kd,
+    return PIDDesign(plant=plant, period=1.0 / rate_hz, omega=omega, inertia=m, G=G, q_mid=np.asarray(q_mid, float), Kp=Kp, Ki=Ki, Kd=Kd,
                      Tt=Tt, anti_windup=opt["anti_windup"], u_min=-tau, u_max=tau, options=opt,
                      gain_shape=opt["gain_shape"])
 
@@ -279,21 +282,21 @@ def law(design: PIDDesign):
     z = ca.SX.sym("z", n)
     e = r[:n] - x[:n]
     ed = r[n:2 * n] - x[n:]
+    w = d.omega
     if d.gain_shape == "joint":  # diagonal gains: elementwise products, n multiplications each
-        def gain(K, vec):
-            return ca.DM(np.diag(K)) * vec
+        u = ca.DM(np.diag(d.Kp)) * e + ca.DM(np.diag(d.Ki)) * z + ca.DM(np.diag(d.Kd)) * ed
     else:
-        def gain(K, vec):
-            return ca.mtimes(ca.DM(K), vec)
-    u = gain(d.Kp, e) + gain(d.Ki, z) + gain(d.Kd, ed)
+        # G = M(q_mid): u = M(q_mid) (3 w^2 e + w^3 z + 3 w e_dot) by RNEA at the constant q_mid, O(n) and no
+        # matrix (the numpy step multiplies by the matrix)
+        u = d.plant.mass_times(ca.DM(d.q_mid), 3 * w ** 2 * e + w ** 3 * z + 3 * w * ed)
     zdot = e
     if d.anti_windup:
         us = ca.fmin(ca.fmax(u, ca.DM(d.u_min)), ca.DM(d.u_max))
         # Ki^-1 (sat(u) - u) / Tt; Tt is one number (design)
         if d.gain_shape == "joint":
             zdot = e + (us - u) / ca.DM(np.diag(d.Ki) * d.Tt)
-        else:
-            zdot = e + ca.mtimes(ca.DM(np.linalg.inv(d.Ki) / d.Tt[0]), us - u)
+        else:  # M(q_mid)^-1 by the articulated-body algorithm at q_mid, O(n)
+            zdot = e + d.plant.mass_inverse_times(ca.DM(d.q_mid), us - u) / (w ** 3 * d.Tt[0])
     step = make_step("pid", x, r, z, u, z + d.period * zdot)
 
     T = d.period
