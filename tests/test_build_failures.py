@@ -93,3 +93,52 @@ def test_a_numpy_exception_names_the_design_the_stage_and_the_cause(tmp_path):
     msg = str(info.value)
     assert str(path) in msg and "stage 'closed loop: the numpy step'" in msg
     assert "LinAlgError" in msg and "not positive definite" in msg and "t = 0.0000 s" in msg
+
+
+def _runaway_law():
+    """A one-state law whose internal state squares itself each sample: z(k) = 10^(2^k), inf from z(9)."""
+    import types
+
+    def numpy_step(x, r, z):
+        return np.zeros(1), z * z
+    return types.SimpleNamespace(u_min=np.array([-1.0]), u_max=np.array([1.0]), nu=1, nz=1, z0=np.array([10.0]),
+                                 numpy_step=numpy_step, z_names=("k_gain",))
+
+
+def test_a_runaway_internal_state_is_the_laws_divergence():
+    """The per-step comparison runs the numpy twin's own z path: when it leaves float range, the build says the
+    law's internal state diverged, when and which entry (10^(2^k) passes 1.8e308 at k = 9: the sample at
+    t = 8 T, fed z = 1e256, returns inf), and no numpy warning or LinAlgError reaches the user."""
+    import types
+    import warnings
+
+    from verify.closed_loop import per_step_comparison
+
+    law, period = _runaway_law(), 1e-3
+    traj = types.SimpleNamespace(t=np.arange(20) * period, y=np.zeros((20, 2)), r=np.zeros((20, 1)))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # an overflow warning would fail here
+        with pytest.raises(LoopDiverged) as info:
+            per_step_comparison(law, traj, lambda y, r, z: (np.zeros(1), z))
+    msg = str(info.value)
+    assert info.value.t == pytest.approx(8 * period) and info.value.signal == "k_gain"
+    assert "internal state diverged" in msg and "k_gain = inf first" in msg and "t = 0.0080 s" in msg
+    assert info.value.last_state[0] == pytest.approx(10.0 ** 256)
+
+
+def test_a_non_finite_internal_state_in_a_run_is_divergence():
+    """check_run also reads the run's z: a controller state that is not finite is the law's divergence."""
+    import types
+
+    import plants
+    from verify.divergence import check_run
+
+    plant = plants.load("arm2")
+    z = np.ones((30, 2))
+    z[17, 1] = np.nan
+    traj = types.SimpleNamespace(x=np.zeros((30, 4)), z=z, period=1e-3)
+    with pytest.raises(LoopDiverged) as info:
+        check_run(traj, plant, "generated C", ("kq_shoulder", "kq_elbow"))
+    assert info.value.signal == "kq_elbow" and info.value.t == pytest.approx(0.017)
+    assert "generated C run" in str(info.value) and "kq_elbow = nan first" in str(info.value)
+    check_run(types.SimpleNamespace(x=np.zeros((30, 4)), z=np.ones((30, 2)), period=1e-3), plant, "generated C")

@@ -5,6 +5,7 @@ import json
 import tomllib
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from verify import readiness
@@ -63,6 +64,48 @@ def test_a_joint_at_its_set_point_is_not_judged_by_its_ratio():
     r = readiness.assess(measured=_measured(ratios=(1.0, float("nan")), rms=(0.01, 1e-2)), fil=FIL_OK,
                          campaign=CAMPAIGN_OK)
     assert not r["ready"]
+
+
+def _resolved(measured, *, rad_per_count=(1e-3, 1.92e-3), act=(20.0, 1000.0), rms_u=(5.0, 0.0046),
+              peak_u=(8.0, 0.01)):
+    out = copy.deepcopy(measured)
+    out["tracking"]["outputs"] = ["shoulder (rad)", "finger (rad)"]
+    out["resolution"] = {"joints": ["shoulder", "finger"], "rad_per_count": list(rad_per_count), "pwm_counts": 6000,
+                         "actuator_constant": list(act), "torque_step": [a / 6000 for a in act],
+                         "ideal_rms_torque": list(rms_u), "ideal_peak_torque": list(peak_u),
+                         "velocity_noise_rms": [0.1, 0.2]}
+    return out
+
+
+def test_a_measured_joint_is_judged_against_its_counts_quantization_noise():
+    """A joint whose ideal-state error (5e-6 rad) is far below one count (1.92 mrad) is judged against the ideal
+    error and the count's quantization noise Delta / sqrt(12) in quadrature (closed form), at most 3 x."""
+    quant = 1.92e-3 / np.sqrt(12.0)
+    allowed = np.sqrt(5e-6 ** 2 + quant ** 2)
+    for rms, ok in ((2.9 * allowed, True), (3.1 * allowed, False)):
+        m = _resolved(_measured(ratios=(1.0, rms / 5e-6), rms=(0.01, rms)))
+        gate = [g for g in readiness.measured_loop_bounds(m) if g["name"].endswith("ideal state")][0]
+        assert gate["pass"] is ok, gate
+        assert f"{rms / allowed:.3g} x" in gate["figure"] and f"{quant:.3g}" in gate["figure"]
+    # without the board's resolution (no measured joint) the ratio to the ideal alone is judged, as before
+    gate = [g for g in readiness.measured_loop_bounds(_measured(ratios=(1.0, 300.0), rms=(0.01, 1.5e-3)))
+            if g["name"].endswith("ideal state")][0]
+    assert not gate["pass"]
+
+
+def test_a_failed_measured_loop_names_the_boards_limit():
+    """The torque step (actuator constant / PWM counts: 1000 / 6000 = 0.167 N m) above a tenth of the ideal loop's
+    RMS torque names [board] actuator_constant; a saturated loop whose ideal run needs more than 90 % of a
+    joint's full-duty torque names that joint and the pose; otherwise the counts and the velocity estimate."""
+    m = _resolved(_measured(ratios=(1.0, 400.0), rms=(0.01, 0.02)))
+    text = "; ".join(readiness.assess(measured=m, fil=FIL_OK, campaign=CAMPAIGN_OK)["reasons"])
+    assert "torque step on joint 'finger'" in text and "0.167" in text and "actuator_constant" in text
+    m = _resolved(_measured(saturated=400), peak_u=(19.5, 0.001), rms_u=(5.0, 0.1))
+    text = "; ".join(readiness.assess(measured=m, fil=FIL_OK, campaign=CAMPAIGN_OK)["reasons"])
+    assert "joint 'shoulder''s 20 at full duty (97.5 %" in text and "[reference]" in text
+    m = _resolved(_measured(ratios=(1.0, 400.0), rms=(0.01, 0.02)), act=(20.0, 1.0), rms_u=(5.0, 0.1))
+    text = "; ".join(readiness.assess(measured=m, fil=FIL_OK, campaign=CAMPAIGN_OK)["reasons"])
+    assert "resolves joint 'finger' to 0.00192 rad" in text and "cutoff_hz" in text
 
 
 def test_no_board_or_no_image_is_not_applicable():
