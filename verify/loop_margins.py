@@ -805,6 +805,12 @@ def design_margins(st, spec, *, latency_s: float | None = None, estimator: Veloc
 # ------------------------------------------------------------------------------------------------
 # The gate
 
+#: what a failed margin asks of the design: the loop it judges is the law linearised with the board's velocity
+#: estimate, output latency and zero-order hold, so either side can give the margin back
+MARGINS_FIX = ("to fix: slow the law's loop ([law.options]: its bandwidth, poles or gains) or speed the board's "
+               "velocity estimate ([board] cutoff_hz, or estimator = \"alpha_beta\")")
+
+
 def gate(margins: dict, *, min_gain_db: float = GAIN_MARGIN_MIN_DB, min_phase_deg: float = PHASE_MARGIN_MIN_DEG,
          delay_over_latency: float = DELAY_MARGIN_OVER_LATENCY, min_delay_s: float = 0.0,
          multiloop: bool = True) -> tuple[bool, str]:
@@ -837,7 +843,7 @@ def gate(margins: dict, *, min_gain_db: float = GAIN_MARGIN_MIN_DB, min_phase_de
     if not margins["stable"]:
         bad = [p["t_s"] for p in margins["points"] if not p["stable"]]
         return False, (f"the linearized loop is unstable (spectral radius {float(margins['spectral_radius']):.6g}) "
-                       f"at t = {', '.join(f'{t:.3g}' for t in bad)} s; " + head)
+                       f"at t = {', '.join(f'{t:.3g}' for t in bad)} s; " + head + "; " + MARGINS_FIX)
     misses = []
     items = [(f"joint {nm}", per[nm]) for nm in per] + ([("all joints at once", ml)] if multiloop else [])
     for label, rec in items:
@@ -851,5 +857,5 @@ def gate(margins: dict, *, min_gain_db: float = GAIN_MARGIN_MIN_DB, min_phase_de
             misses.append(f"{label}: delay margin {float(rec['delay_margin_s']) * 1e3:.4g} ms <= "
                           f"{need_delay * 1e3:.4g} ms ({delay_over_latency:g} x the latency)")
     if misses:
-        return False, "; ".join(misses) + ". " + head
+        return False, "; ".join(misses) + ". " + head + "; " + MARGINS_FIX
     return True, head
