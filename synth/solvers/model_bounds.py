@@ -167,6 +167,12 @@ CERT_BOX_BUDGET = 60000
 #: ... and at most this many (sub-box x graph instruction) evaluations, so that a large graph
 #: (a 6-joint arm's Christoffel derivatives: ~2e4 instructions) stays well below a second (ours)
 CERT_WORK_BUDGET = 2e7
+#: the Frobenius bounds (model_bounds(norms="tight")) stop within this fraction of the best sum of squares
+#: seen at a point, with this share of the budget: a looser bound is still certified, and each is
+#: compared with the entrywise one (ours: the sum's interval shrinks only like the boxes' width, and the
+#: 9-joint Panda's four branch and bounds took 94 s on the whole budget)
+CERT_FRO_TIGHT_REL = 1e-2
+CERT_FRO_BUDGET_SHARE = 0.25
 #: the mean-value form (with the Jacobian's graph) is used up to this many joints in a group;
 #: beyond, the boxes the budget allows are too wide for its O(width^2) to pay (ours)
 CERT_MVF_MAX_DIMS = 3
@@ -431,6 +437,9 @@ def _bnb_sup_abs(flat: ca.SX, qs: ca.SX, lo, hi, lower: float, *, sum_squares: b
     enclose = MeanValueForm(flat, qs, mean_value=qs.shape[0] <= CERT_MVF_MAX_DIMS)
     lo, hi = _one_period(enclose.f, lo, hi)
     budget = min(CERT_BOX_BUDGET, int(CERT_WORK_BUDGET // enclose.work))
+    tight = CERT_TIGHT_REL
+    if sum_squares:
+        budget, tight = max(int(CERT_FRO_BUDGET_SHARE * budget), 8), CERT_FRO_TIGHT_REL
     blo, bhi = _first_partition(lo, hi, max_boxes=budget // 4)
     best_point = float(lower)
     settled, evaluated = 0.0, 0
@@ -442,7 +451,7 @@ def _bnb_sup_abs(flat: ca.SX, qs: ca.SX, lo, hi, lower: float, *, sum_squares: b
         # a value the supremum certainly reaches: |f| at a midpoint is at least the enclosure's distance from 0
         at = np.maximum(np.maximum(clo, -chi), 0.0)
         best_point = max(best_point, float((at * at).sum(axis=0).max() if sum_squares else at.max()))
-        open_ = ub > best_point * (1 + CERT_TIGHT_REL)
+        open_ = ub > best_point * (1 + tight)
         if np.any(~open_):
             settled = max(settled, float(ub[~open_].max()))
         n_open = int(open_.sum())
@@ -763,14 +772,19 @@ def _model_bounds(plant, *, grid: int, samples: int, seed: int, box=None, scale=
     scale = {"k_M": n ** 2, "k_C1": n ** 2, "k_C2": n ** 3, "k_g": n}
     certified, boxes = {}, {}
     for key, expr in (("k_M", dM), ("k_C1", chris), ("k_C2", dchris), ("k_g", dg)):
-        ub, nb = certified_sup_abs(expr, q, lo, hi, lower=sampled[key] / scale[key])
-        certified[key], boxes[key] = scale[key] * ub, nb
         if norms == "tight":
             # the multilinear map's norm is at most its tensor's Frobenius norm, itself at most n^p max|entry|
             flat = ca.vec(ca.SX(expr))
             fro_sampled = float(np.sqrt(_sup_abs(ca.sumsqr(flat), q, lo, hi, **kw)))
             fro, nb = certified_sup_abs(expr, q, lo, hi, frobenius=True)
             boxes[key + "_frobenius"] = nb
+            if fro <= sampled[key]:  # below what n^p max|entry| certainly reaches: the entrywise bound cannot win
+                certified[key], boxes[key] = fro, 0
+                sampled[key] = min(sampled[key], fro_sampled)
+                continue
+        ub, nb = certified_sup_abs(expr, q, lo, hi, lower=sampled[key] / scale[key])
+        certified[key], boxes[key] = scale[key] * ub, nb
+        if norms == "tight":
             certified[key] = min(certified[key], fro)
             sampled[key] = min(sampled[key], fro_sampled)
     m_min, m_max, boxes["eig"] = certified_eig_range(M, q, lo, hi, lower_min=sampled["m_min"],
