@@ -256,14 +256,10 @@ def _trajectory(scenario, N: int, run: dict) -> Trajectory:
         disturbance=sim.disturbance_samples(t), period=sim.period, z=run["z"])
 
 
+# a step whose numbers overflow returns non-finite values, which the wrapper semantics turn into
+# STATUS_FAULT (as the generated C does); numpy's warnings about them would only be noise
+@np.errstate(over="ignore", invalid="ignore", divide="ignore")
 def _python_loop(scenario, controller, N: int) -> dict:
-    # a step whose numbers overflow returns non-finite values, which the wrapper semantics turn into
-    # STATUS_FAULT (as the generated C does); numpy's warnings about them would only be noise
-    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-        return _python_loop_run(scenario, controller, N)
-
-
-def _python_loop_run(scenario, controller, N: int) -> dict:
     sim = scenario.simulator
     controller.reset()
     x = np.asarray(scenario.x0, dtype=float).copy()
@@ -344,26 +340,26 @@ def per_step_comparison(law, traj: Trajectory, law_step_c, *, max_samples: int |
     z = np.array(law.z0, dtype=float)
     step = law.numpy_step
     shown = progress.bar(n, "per-step comparison")
-    for k in range(n):
-        if k % PROGRESS_EVERY == 0:
-            shown.update(min(PROGRESS_EVERY, n - k))
-        # a run-away internal state (an adaptive gain past float range) is the law's divergence, said as such:
-        # numpy's overflow warnings and the LinAlgError of a non-finite matrix are not the user's business
-        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+    # a run-away internal state (an adaptive gain past float range) is the law's divergence, said as such:
+    # numpy's overflow warnings and the LinAlgError of a non-finite matrix are not the user's business
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        for k in range(n):
+            if k % PROGRESS_EVERY == 0:
+                shown.update(min(PROGRESS_EVERY, n - k))
             try:
                 u_k, z_next = step(Y[k], R[k], z)
             except (np.linalg.LinAlgError, FloatingPointError, OverflowError, ZeroDivisionError) as exc:
                 raise divergence.law_state_diverged(float(traj.t[k]), z, None, law.z_names,
                                                     label="per-step comparison, numpy step",
                                                     cause=f"{type(exc).__name__}: {exc}") from exc
-        z_next = np.asarray(z_next, dtype=float).reshape(-1)
-        if not np.all(np.isfinite(z_next)):
-            raise divergence.law_state_diverged(float(traj.t[k]), z, z_next, law.z_names,
-                                                label="per-step comparison, numpy step")
-        z_in[k] = z
-        u_ref[k] = u_k
-        z = z_next
-        z_ref[k] = z
+            z_next = np.asarray(z_next, dtype=float).reshape(-1)
+            if not np.all(np.isfinite(z_next)):
+                raise divergence.law_state_diverged(float(traj.t[k]), z, z_next, law.z_names,
+                                                    label="per-step comparison, numpy step")
+            z_in[k] = z
+            u_ref[k] = u_k
+            z = z_next
+            z_ref[k] = z
     shown.close()
     u_ref = np.minimum(np.maximum(u_ref, u_lo), u_hi)  # law.saturate of every row (np.clip's arithmetic)
     if hasattr(law_step_c, "many"):

@@ -52,6 +52,11 @@ MAX_ERROR_RATIO_TO_IDEAL = 3.0
 RATIO_FLOOR = 1.5e-4
 
 
+def _joint_of(output: str) -> str:
+    """The joint of a measured-loop output name: "arm_left_2_joint (rad)" -> "arm_left_2_joint"."""
+    return output.split(" (")[0]
+
+
 def resolution_floor(measured: dict, names) -> np.ndarray:
     """Per output: the quantization noise Delta / sqrt(12) of the joint's count (0 for an output that is not a
     measured joint)."""
@@ -59,7 +64,7 @@ def resolution_floor(measured: dict, names) -> np.ndarray:
     joints = res.get("joints", [])
     out = np.zeros(len(names))
     for i, name in enumerate(names):
-        j = name.split(" (")[0]
+        j = _joint_of(name)
         if j in joints:
             out[i] = res["rad_per_count"][joints.index(j)] / np.sqrt(12.0)
     return out
@@ -164,7 +169,7 @@ def measured_loop_bounds(measured: dict) -> list:
                  f"{100 * MAX_SATURATED_SHARE:g} %)" + why_saturated)]
     if judged.size:
         error_ok = bool(np.all(judged <= MAX_ERROR_RATIO_TO_IDEAL))
-        joint = names[worst].split(" (")[0]  # "arm_left_2_joint (rad)" -> the joint
+        joint = _joint_of(names[worst])
         out.append(_gate("measured_loop: error against the ideal state", error_ok,
                          f"RMS error {rms[worst]:.3g} on {names[worst]}, {float(judged[worst]):.3g} x the "
                          f"ideal-state loop's {ideal[worst]:.3g} and one count's quantization noise "

@@ -133,6 +133,10 @@ class PDFeedforwardDesign:
     scale: np.ndarray = None   # S (n, n) of the coordinates q = S q~ the bounds hold in (option gain_shape)
     gain_shape: str = "scalar"
 
+    def to_bound_coordinates(self) -> np.ndarray:
+        """S^-1: maps a velocity or acceleration of q to the coordinates q~ of the bounds (I without a scale)."""
+        return np.eye(self.plant.nq) if self.scale is None else np.linalg.inv(np.asarray(self.scale, float))
+
     def summary(self) -> dict:
         return {
             "Kp_diag": np.diag(self.Kp).tolist(), "Kv_diag": np.diag(self.Kv).tolist(),
@@ -349,33 +353,34 @@ def design(plant, *, rate_hz: float, **options) -> PDFeedforwardDesign:
     else:
         box_lo, box_hi = reference_box(plant, reference, rate_hz, opt["box_margin"])
         box = (box_lo, box_hi)
-    if opt["gain_shape"] == "inertia_matrix":  # module docstring, "Coordinates"
-        Mc = np.array(plant.mass_matrix(0.5 * (np.asarray(box_lo) + np.asarray(box_hi))), dtype=float)
-        lam, U = np.linalg.eigh(0.5 * (Mc + Mc.T))
-        scale = (U / np.sqrt(lam)) @ U.T  # M(q_c)^-1/2
-    elif opt["gain_shape"] == "joint_inertia":
-        Mc = np.array(plant.mass_matrix(0.5 * (np.asarray(box_lo) + np.asarray(box_hi))), dtype=float)
-        scale = np.diag(1.0 / np.sqrt(np.diag(Mc)))
+    # module docstring, "Coordinates": G the gain shape (K = k G), S = G^-1/2 (K~ = S K S = k I)
+    if opt["gain_shape"] == "scalar":
+        G = S = np.eye(n)
     else:
-        scale = np.eye(n)
-    bounds = model_bounds(plant, box=box, scale=None if opt["gain_shape"] == "scalar" else scale,
+        Mc = np.array(plant.mass_matrix(0.5 * (np.asarray(box_lo) + np.asarray(box_hi))), dtype=float)
+        if opt["gain_shape"] == "inertia_matrix":
+            G = 0.5 * (Mc + Mc.T)
+            lam, U = np.linalg.eigh(G)
+            S = (U / np.sqrt(lam)) @ U.T
+        else:  # joint_inertia
+            G = np.diag(np.diag(Mc))
+            S = np.diag(1.0 / np.sqrt(np.diag(Mc)))
+    bounds = model_bounds(plant, box=box, scale=None if opt["gain_shape"] == "scalar" else S,
                           norms=opt["bound_norms"])
-    v_sup, a_sup = (v * (1.0 + opt["sup_headroom"]) for v in scaled_sup_norms(reference, rate_hz, scale))
+    v_sup, a_sup = (v * (1.0 + opt["sup_headroom"]) for v in scaled_sup_norms(reference, rate_hz, S))
     k_h = bounds.k_M * a_sup + bounds.k_C2 * v_sup ** 2 + bounds.k_g
-    S = scale  # K~ = S K S; the physical gains are K = S^-1 K~ S^-1
-    S_inv2 = np.linalg.inv(S @ S)  # M(q_c) (inertia) or I (scalar)
-    S_inv2 = 0.5 * (S_inv2 + S_inv2.T)
     if bandwidth is None:  # derived from the rate, the board's estimator and the robot (default_bandwidth)
         bandwidth = default_bandwidth(rate_hz, zeta, bounds.m_min, bounds.m_max)
     if kp is None:
-        Kp = max(kp_factor * k_h, bandwidth ** 2 * bounds.m_max) * S_inv2
+        Kp = max(kp_factor * k_h, bandwidth ** 2 * bounds.m_max) * G
         gains_from = (f"chosen: max({kp_factor} k_h, w² m_max), w = {bandwidth:.4g} rad/s"
                       + {"scalar": "", "joint_inertia": ", times M_ii(q_c) per joint",
                          "inertia_matrix": ", times M(q_c)"}[opt["gain_shape"]])
     else:
         Kp = _diag_gain("kp", kp, n)
         gains_from = "given"
-    kp_min = float(np.linalg.eigvalsh(S @ Kp @ S).min())
+    kps = np.linalg.eigvalsh(S @ Kp @ S)  # of K~p, the bounds' coordinates
+    kp_min = float(kps.min())
     if kp_min <= k_h:
         raise DesignError(
             f"lambda_min(Kp) = {kp_min:.4g} is not above the equilibrium-uniqueness bound "
@@ -388,7 +393,7 @@ def design(plant, *, rate_hz: float, **options) -> PDFeedforwardDesign:
             "the Lyapunov test of seed 002 Sec. III-B for it (it needs lambda_min(Kp) > 2 k_h at least); raise kp "
             "(or kp_factor) or slow the desired trajectory")
     if kv is None:
-        Kv = max(kv_factor * kv_min, 2 * zeta * bandwidth * bounds.m_max) * S_inv2
+        Kv = max(kv_factor * kv_min, 2 * zeta * bandwidth * bounds.m_max) * G
     else:
         Kv = _diag_gain("kv", kv, n)
     kvd = np.diag(Kv)
@@ -407,7 +412,7 @@ def design(plant, *, rate_hz: float, **options) -> PDFeedforwardDesign:
             f"{rate_hz:g} Hz is unstable (spectral radius {rho:.4g} >= 1 at t = {rho_t:.3g} s of the reference, "
             "linearised with a zero-order hold). The limit: the lightest inertia over the certified box, m_min = "
             f"{bounds.m_min:.3g} (of M~, {opt['gain_shape']} coordinates), sees the velocity-loop pole Kv~/m_min = "
-            f"{kvs.max() / bounds.m_min:.4g} rad/s and Kp~/m_min = {np.linalg.eigvalsh(S @ Kp @ S).max() / bounds.m_min:.4g} "
+            f"{kvs.max() / bounds.m_min:.4g} rad/s and Kp~/m_min = {kps.max() / bounds.m_min:.4g} "
             f"1/s^2 against 2 rate_hz = {2 * rate_hz:g} 1/s "
             f"and rate_hz^2 = {rate_hz ** 2:g} 1/s^2; Kelly's bounds ask lambda_min(Kp) > k_h = {k_h:.4g} N m/rad "
             f"and kv > {kv_min:.4g} N m s/rad (k_M {bounds.k_M:.3g}, k_C1 {bounds.k_C1:.3g}, k_C2 {bounds.k_C2:.3g}, "
@@ -418,7 +423,7 @@ def design(plant, *, rate_hz: float, **options) -> PDFeedforwardDesign:
                                k_h=float(k_h), kv_min=float(kv_min), eps=eps, margin=margin,
                                rate_hz=float(rate_hz), gains_from=gains_from, rho_sampled=rho,
                                rho_sampled_time=rho_t, box_lo=np.asarray(box_lo, float),
-                               box_hi=np.asarray(box_hi, float), scale=scale, gain_shape=opt["gain_shape"])
+                               box_hi=np.asarray(box_hi, float), scale=S, gain_shape=opt["gain_shape"])
 
 
 def scaled_sup_norms(reference, rate_hz: float, S) -> tuple:
@@ -510,7 +515,7 @@ def _bounds_margin(design: PDFeedforwardDesign, q, qd, vd, ad, m):
             continue  # an unbounded joint (or a box of zero width, which no margin can measure): the constants are certified over one turn of a periodic model
         c, w = lo[i] + hi[i], hi[i] - lo[i]
         slacks += [1.0 - m.fabs(2.0 * q[i] - c) / w, 1.0 - m.fabs(2.0 * qd[i] - c) / w]
-    W = np.linalg.inv(np.asarray(design.scale if design.scale is not None else np.eye(plant.nq), float))
+    W = design.to_bound_coordinates()
     for vec, sup in ((vd, design.v_sup), (ad, design.a_sup)):
         vec = ca.mtimes(ca.DM(W), vec) if m is ca else W @ vec  # S^-1 v_d: the coordinates of the bounds
         norm = m.sqrt(m.dot(vec, vec))
@@ -528,7 +533,7 @@ def _numpy_certificate(design: PDFeedforwardDesign):
     lo, hi = _certified_box(design)
     bounded = np.isfinite(lo) & np.isfinite(hi) & (hi > lo)
     half = (hi - lo)[bounded] / 2.0
-    W = np.linalg.inv(np.asarray(design.scale if design.scale is not None else np.eye(n), float))
+    W = design.to_bound_coordinates()
 
     def norm_slack(vec, sup):
         norm = float(np.linalg.norm(W @ vec))

@@ -141,11 +141,10 @@ class PIDDesign:
     omega : float
     inertia : numpy.ndarray (n,)
         Diagonal of M at the middle of the joint ranges.
-    G : numpy.ndarray (n, n)
-        The gain shape (option ``gain_shape``): M or its diagonal there.
     q_mid : numpy.ndarray (n,)
-        Where G is taken.
+        Where the gain shape G (option ``gain_shape``: M or its diagonal) is taken.
     Kp, Ki, Kd : numpy.ndarray (n, n)
+        ``3 omega^2 G``, ``omega^3 G``, ``3 omega G``.
     Tt : numpy.ndarray (n,)
         Back-calculation tracking time (s); inf without anti-windup.
     anti_windup : bool
@@ -158,7 +157,6 @@ class PIDDesign:
     period: float
     omega: float
     inertia: np.ndarray
-    G: np.ndarray
     q_mid: np.ndarray
     Kp: np.ndarray
     Ki: np.ndarray
@@ -236,7 +234,7 @@ def design(plant, *, rate_hz: float, **options) -> PIDDesign:
 
         raise DesignError(
             f"pid: joint '{plant.joint_names[j]}' would sag {sag[j]:.3g} rad under its gravity torque at mid-range "
-            f"({abs(float(np.array(plant.gravity_torque(q_mid)).reshape(-1)[j])):.3g} N m) before the integral "
+            f"({abs(float(g_mid[j])):.3g} N m) before the integral "
             f"takes it, 2 e^-2 (G^-1 g)_j / omega^2, above {SAG_FRACTION_MAX:g} of its half range "
             f"({room[j]:.3g} rad). The limit: omega = {omega:.4g} rad/s"
             + (f", the most the coupling of M allows at {rate_hz:g} Hz (the fastest pole omega sigma_max, "
@@ -246,9 +244,9 @@ def design(plant, *, rate_hz: float, **options) -> PIDDesign:
     # Ti = Kp / Ki = 3 / omega, Td = Kd / Kp = 1 / omega whatever G: Tt = sqrt(Ti Td) per joint
     Tt = np.full(len(m), np.sqrt(3.0) / omega) if opt["anti_windup"] else np.full(len(m), np.inf)
     tau = np.asarray(plant.tau_max, float)
-    return PIDDesign(plant=plant, period=1.0 / rate_hz, omega=omega, inertia=m, G=G, q_mid=np.asarray(q_mid, float), Kp=Kp, Ki=Ki, Kd=Kd,
-                     Tt=Tt, anti_windup=opt["anti_windup"], u_min=-tau, u_max=tau, options=opt,
-                     gain_shape=opt["gain_shape"])
+    return PIDDesign(plant=plant, period=1.0 / rate_hz, omega=omega, inertia=m, q_mid=np.asarray(q_mid, float),
+                     Kp=Kp, Ki=Ki, Kd=Kd, Tt=Tt, anti_windup=opt["anti_windup"], u_min=-tau, u_max=tau,
+                     options=opt, gain_shape=opt["gain_shape"])
 
 
 def _z_range(d: PIDDesign):
@@ -305,11 +303,17 @@ def law(design: PIDDesign):
         Kp, Ki, Kd = np.diag(d.Kp).copy(), np.diag(d.Ki).copy(), np.diag(d.Kd).copy()
         KiTt = Ki * d.Tt
 
+        def pid_u(ev, zv, edv):
+            return Kp * ev + Ki * zv + Kd * edv
+
         def windup(du):
             return du / KiTt
-    else:
+    else:  # the matrices (the generated step uses RNEA and ABA at q_mid instead)
         Kp, Ki, Kd = d.Kp, d.Ki, d.Kd
         KiTt_inv = np.linalg.inv(d.Ki) / d.Tt[0]
+
+        def pid_u(ev, zv, edv):
+            return Kp @ ev + Ki @ zv + Kd @ edv
 
         def windup(du):
             return KiTt_inv @ du
@@ -319,7 +323,7 @@ def law(design: PIDDesign):
         xv, rv, zv = np.asarray(xv, float), np.asarray(rv, float), np.asarray(zv, float)
         ev = rv[:n] - xv[:n]
         edv = rv[n:2 * n] - xv[n:]
-        uv = Kp @ ev + Ki @ zv + Kd @ edv if Kp.ndim == 2 else Kp * ev + Ki * zv + Kd * edv
+        uv = pid_u(ev, zv, edv)
         zd = ev
         if d.anti_windup:
             # np.clip(uv, u_min, u_max), as minimum(maximum(.)): the same values (NaN stays NaN)

@@ -373,9 +373,17 @@ def _split(blo, bhi):
     return np.hstack([lo1, lo2]), np.hstack([hi1, hi2])
 
 
-def _dependent_joints(expr: ca.SX, q: ca.SX) -> tuple:
-    """Indices of the joints a (scalar) expression depends on."""
-    return tuple(i for i in range(q.shape[0]) if ca.depends_on(expr, q[i]))
+def _dependencies(flat: ca.SX, q: ca.SX) -> list:
+    """For each entry of a column expression, the (sorted) indices of the joints it depends on.
+
+    From one structural Jacobian: ``depends_on`` per entry and joint is
+    quadratic in the graph's size (104 of the 158 s of a Talos arm's bounds).
+    """
+    sp = ca.jacobian_sparsity(flat, q)
+    deps = [[] for _ in range(flat.shape[0])]
+    for r, c in zip(sp.row(), sp.get_col()):
+        deps[r].append(c)
+    return [tuple(sorted(d)) for d in deps]
 
 
 def _sub_box(lo, hi, dims):
@@ -489,18 +497,12 @@ def certified_sup_abs(expr: ca.SX, q: ca.SX, lo, hi, *, lower: float = 0.0, frob
         The certified upper bound and the number of sub-boxes evaluated.
     """
     flat = ca.vec(ca.SX(expr))
-    # the joints each entry depends on, from one structural Jacobian (depends_on per entry and joint is
-    # quadratic in the graph's size)
-    sp = ca.jacobian_sparsity(flat, q)
-    deps = [[] for _ in range(flat.shape[0])]
-    for r, c in zip(sp.row(), sp.get_col()):
-        deps[r].append(c)
     groups = {}
-    for i in range(flat.shape[0]):
+    for i, dims in enumerate(_dependencies(flat, q)):
         e = flat[i]
         if e.is_zero():
             continue
-        groups.setdefault(tuple(sorted(deps[i])), []).append(e)
+        groups.setdefault(dims, []).append(e)
     best, evaluated = 0.0, 0
     for dims, entries in groups.items():
         if not dims:  # constants
@@ -600,7 +602,7 @@ def certified_eig_range(M: ca.SX, q: ca.SX, lo, hi, *, lower_min: float, upper_m
     for idx in _blocks(M):
         Mb = M[idx, idx]
         m = len(idx)
-        dims = tuple(sorted({d for i in range(m) for j in range(m) for d in _dependent_joints(Mb[i, j], q)}))
+        dims = tuple(sorted({d for deps in _dependencies(ca.vec(Mb), q) for d in deps}))
         if not dims:
             w = np.linalg.eigvalsh(np.array(ca.evalf(Mb), float))
             m_min, m_max = min(m_min, float(w[0])), max(m_max, float(w[-1]))
@@ -769,23 +771,20 @@ def _model_bounds(plant, *, grid: int, samples: int, seed: int, box=None, scale=
     sampled["m_max"] = _eig_extreme(fM, fdM, pts[np.argsort(eigs[:, -1])[::-1][:EIG_STARTS]], lo, hi, sign=-1.0,
                                     start=eigs[:, -1].max())
     # certified: interval branch and bound over the same expressions
-    scale = {"k_M": n ** 2, "k_C1": n ** 2, "k_C2": n ** 3, "k_g": n}
+    power = {"k_M": n ** 2, "k_C1": n ** 2, "k_C2": n ** 3, "k_g": n}  # the n^p of each constant
     certified, boxes = {}, {}
     for key, expr in (("k_M", dM), ("k_C1", chris), ("k_C2", dchris), ("k_g", dg)):
+        fro = np.inf
         if norms == "tight":
             # the multilinear map's norm is at most its tensor's Frobenius norm, itself at most n^p max|entry|
-            flat = ca.vec(ca.SX(expr))
-            fro_sampled = float(np.sqrt(_sup_abs(ca.sumsqr(flat), q, lo, hi, **kw)))
-            fro, nb = certified_sup_abs(expr, q, lo, hi, frobenius=True)
-            boxes[key + "_frobenius"] = nb
-            if fro <= sampled[key]:  # below what n^p max|entry| certainly reaches: the entrywise bound cannot win
-                certified[key], boxes[key] = fro, 0
-                sampled[key] = min(sampled[key], fro_sampled)
-                continue
-        ub, nb = certified_sup_abs(expr, q, lo, hi, lower=sampled[key] / scale[key])
-        certified[key], boxes[key] = scale[key] * ub, nb
+            fro, boxes[key + "_frobenius"] = certified_sup_abs(expr, q, lo, hi, frobenius=True)
+        if fro <= sampled[key]:  # below what n^p max|entry| certainly reaches: the entrywise bound cannot win
+            certified[key], boxes[key] = fro, 0
+        else:
+            ub, nb = certified_sup_abs(expr, q, lo, hi, lower=sampled[key] / power[key])
+            certified[key], boxes[key] = min(power[key] * ub, fro), nb
         if norms == "tight":
-            certified[key] = min(certified[key], fro)
+            fro_sampled = float(np.sqrt(_sup_abs(ca.sumsqr(ca.vec(ca.SX(expr))), q, lo, hi, **kw)))
             sampled[key] = min(sampled[key], fro_sampled)
     m_min, m_max, boxes["eig"] = certified_eig_range(M, q, lo, hi, lower_min=sampled["m_min"],
                                                      upper_max=sampled["m_max"])
