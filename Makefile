@@ -11,7 +11,7 @@ DESIGNS := $(wildcard designs/*.toml)
 # designs built in parallel by `make synth` (one process each)
 JOBS   ?= $(shell nproc 2>/dev/null || echo 1)
 
-.PHONY: all setup lock cross synth test bench docs golden perturb fuzz misra fil campaign clean
+.PHONY: all setup lock cross synth test bench docs golden perturb foreign fuzz misra fil campaign clean
 
 all: synth
 
@@ -96,6 +96,10 @@ golden: setup
 # every design built full length as another machine would build it (solver tolerances x100 and /100,
 # inputs moved by ulps, BLAS on 1 and 4 threads): every gate and golden must pass (make test runs
 # the same on the end-to-end window, tests/test_perturbation.py); the table: each figure's spread
+# every robot law family on four robots of example-robot-data, default options (build/foreign/table.md)
+foreign: setup
+	$(PY) -m verify.foreign_sweep --out build/foreign
+
 perturb: setup
 	$(PY) -m verify.perturb --jobs $(JOBS) --table $(DESIGNS)
 

@@ -37,6 +37,8 @@ COMMANDS = (("synth-build", "verify.pipeline", "build designs: `make synth`, `ma
             ("python -m verify.campaign", "verify.campaign", "full robustness campaigns: `make campaign`"),
             ("python -m verify.firmware_loop", "verify.firmware_loop", "firmware in the loop, whole runs: `make fil`"),
             ("python -m verify.perturb", "verify.perturb", "the perturbation recorder and checker: `make perturb`"),
+            ("python -m verify.foreign_sweep", "verify.foreign_sweep",
+             "foreign robots on default options: `make foreign`"),
             ("python -m verify.bench", "verify.bench", "speed and memory figures: `make bench`"),
             ("python -m verify.options_doc", "verify.options_doc", "these generated pages: `make docs`"))
 #: the width --help is wrapped at on the page (argparse reads COLUMNS): one page on every terminal
