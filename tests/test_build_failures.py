@@ -95,6 +95,20 @@ def test_a_numpy_exception_names_the_design_the_stage_and_the_cause(tmp_path):
     assert "LinAlgError" in msg and "not positive definite" in msg and "t = 0.0000 s" in msg
 
 
+def test_a_runaway_internal_state_fails_the_build_and_installs_nothing(tmp_path):
+    """Through the pipeline: the fixture's internal state squares itself from 10 (10^(2^k)); the wrappers keep
+    the last finite state (STATUS_FAULT), and the per-step comparison's own z path says the law's internal state
+    diverged, at t = 8 T, naming the entry; the build exits with BuildFailed and installs nothing."""
+    path = _design(tmp_path, "square_z = true", 0.0)
+    with pytest.raises(pipeline.BuildFailed) as info:
+        pipeline.build(path, tmp_path / "build", duration=0.2, with_plots=False, check_golden=False)
+    msg = str(info.value)
+    assert "stage 'per-step comparison (C step vs numpy step)'" in msg and "internal state diverged" in msg
+    assert isinstance(info.value.cause, LoopDiverged) and info.value.cause.t == pytest.approx(0.008)
+    assert "= inf first" in msg and "LinAlgError" not in msg
+    assert not (tmp_path / "build" / "fixture").exists()
+
+
 def _runaway_law():
     """A one-state law whose internal state squares itself each sample: z(k) = 10^(2^k), inf from z(9)."""
     import types

@@ -6,8 +6,11 @@ for the divergence test). With ``window`` set, the numpy twin also takes
 the Cholesky factor of ``diag(1 - ((q - q_d) / window)^2)`` (a stand-in for
 a law whose numerics need the state inside a region), which numpy refuses
 with a LinAlgError once an error leaves the window: the test of a numpy
-exception inside a build. Both implementations are a line each: this is a
-test fixture, not a law from a paper.
+exception inside a build. With ``square_z = true`` the law carries one
+internal state per joint that squares itself each sample from 10 (it
+leaves float range after nine: the test of a run-away internal state).
+Both implementations are a line each: this is a test fixture, not a law
+from a paper.
 """
 
 from __future__ import annotations
@@ -26,6 +29,8 @@ OPTIONS = Schema(
     Option("kv", 5.0, "N m s/rad", "velocity gain", low=0.0),
     Option("push", False, "-", "positive position feedback (a loop that runs away)", kind="bool"),
     Option("window", None, "rad", "the numpy twin's Cholesky window on q - q_d (None: none)", low=0.0, low_open=True),
+    Option("square_z", False, "-", "an internal state per joint, z <- z^2 from 10 (a state that runs away)",
+           kind="bool"),
     Option("u_limit", None, "N m", "|u| limit (default: the URDF effort limits)", low=0.0, low_open=True),
 )
 
@@ -52,16 +57,20 @@ def law(design):
     n = d.plant.nq
     kp = -o["kp"] if o["push"] else o["kp"]
     kv, window = o["kv"], o["window"]
-    x, r, z = ca.SX.sym("x", 2 * n), ca.SX.sym("r", 3 * n), ca.SX.sym("z", 0)
+    nz = n if o["square_z"] else 0
+    x, r, z = ca.SX.sym("x", 2 * n), ca.SX.sym("r", 3 * n), ca.SX.sym("z", nz)
     u = -kp * (x[:n] - r[:n]) - kv * (x[n:] - r[n:2 * n])
 
     def numpy_step(xv, rv, zv):
         e = np.asarray(xv[:n], float) - np.asarray(rv[:n], float)
         if window is not None:
             np.linalg.cholesky(np.diag(1.0 - (e / window) ** 2))
-        return -kp * e - kv * (np.asarray(xv[n:], float) - np.asarray(rv[n:2 * n], float)), np.zeros(0)
+        zv = np.asarray(zv, float)
+        return -kp * e - kv * (np.asarray(xv[n:], float) - np.asarray(rv[n:2 * n], float)), zv * zv
 
     limit = np.asarray(d.plant.tau_max, float) if o["u_limit"] is None else np.full(n, o["u_limit"])
-    return Law(name="toy_pd", step=make_step("toy_pd", x, r, z, u, ca.SX(0, 1)), numpy_step=numpy_step,
-               z0=np.zeros(0), u_min=-limit, u_max=limit, period=d.period,
+    return Law(name="toy_pd", step=make_step("toy_pd", x, r, z, u, z * z if nz else ca.SX(0, 1)),
+               numpy_step=numpy_step, z0=np.full(nz, 10.0),
+               z_min=np.full(nz, -np.inf), z_max=np.full(nz, np.inf),  # unbounded on purpose: it runs away
+               u_min=-limit, u_max=limit, period=d.period,
                **robot_signal_names(d.plant.joint_names), source="tests/outside_families/toy_pd.py (a fixture)")
