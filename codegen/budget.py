@@ -51,8 +51,10 @@ import shutil
 import numpy as np
 
 from . import build, render
+from .cycles import (BRANCH_HIGH, BRANCH_LOW, CPI_HIGH, CPI_LOW, EXCEPTION_CYCLES_HIGH,  # noqa: F401
+                     EXCEPTION_CYCLES_LOW)
 from .emulator import FLASH, SRAM, Tm4c1294
-from .errors import CodegenError
+from .errors import BudgetError  # noqa: F401 (raised here; its home is codegen.errors)
 
 __all__ = ["BudgetError", "EXCEPTION_FRAME_BYTES", "LOAD_LIMIT_PCT", "CPI_LOW", "CPI_HIGH",
            "BRANCH_LOW", "BRANCH_HIGH", "EXCEPTION_CYCLES_LOW", "EXCEPTION_CYCLES_HIGH",
@@ -68,29 +70,6 @@ EXCEPTION_FRAME_BYTES = 26 * 4 + 4
 #: Share of the period the step may take, by the conservative estimate
 #: (ours: half, since the cycle figures are estimates, not measurements).
 LOAD_LIMIT_PCT = 50.0
-#: Cost model (see the module docstring). CPI_LOW: single-cycle issue.
-#: CPI_HIGH: covers 2-cycle loads/stores and VLDR, 3-cycle VMLA and the
-#: 14-cycle VDIV/VSQRT amortized (Cortex-M4 TRM instruction timings;
-#: TOOLCHAIN-FACTS measures ~1.75 cycles per instruction for newlib sinf on
-#: the M4F cost model). BRANCH_LOW/HIGH: the pipeline refill P = 1..3 of a
-#: taken branch (Cortex-M4 TRM, "B: 1 + P"); the high end adds the flash
-#: wait states of a fetch the prefetch buffer does not hold.
-CPI_LOW = 1.0
-CPI_HIGH = 2.0
-BRANCH_LOW = 1
-BRANCH_HIGH = 3
-#: Exception entry + return: 12 + 10 cycles with no FP context to stack;
-#: the high end adds lazy stacking of the 18 FP words on entry and their
-#: restore on return (Cortex-M4 TRM, "Exception handling"; ARM AN298).
-EXCEPTION_CYCLES_LOW = 22
-EXCEPTION_CYCLES_HIGH = 22 + 2 * 18
-
-
-class BudgetError(CodegenError):
-    """A budget was missed, or the image cannot be analysed (recursion,
-    indirect call, dynamic stack)."""
-
-
 # ------------------------------------------------------------------ stack
 
 _SU_LINE = re.compile(r"^(?P<loc>.*):(?P<name>[^:\s]+)\t(?P<bytes>\d+)\t(?P<qual>\S+)\s*$")

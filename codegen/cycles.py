@@ -1,7 +1,7 @@
 """The one cycle model of the generated step on the TM4C129 (Cortex-M4F at 120 MHz).
 
 Used by the budget gate (:mod:`codegen.budget`, ``make synth``) and by
-``make bench`` (:mod:`verify.bench`), so a step costs the same in both. An
+``make bench`` (:mod:`verify.sweeps.bench`), so a step costs the same in both. An
 estimate: no open emulator of the M4 is cycle-accurate. The instructions
 are the ones unicorn executes (:class:`CycleModel` hooks a unicorn
 instance: :class:`codegen.pil.PilController`'s or
@@ -54,7 +54,8 @@ from .render import CPU_HZ, clock_plan
 
 __all__ = ["CLOCK_HZ", "FLASH_WAIT_STATES", "PREFETCH_LINES", "LINE_BYTES", "BRANCH_REFILL", "CYCLES",
            "FLOOR_COST", "LIBM_CALL_COST", "DATA_MOVE_CYCLES", "instruction_class", "disassemble",
-           "CycleModel", "floor_cycles", "data_floor_cycles"]
+           "CycleModel", "floor_cycles", "data_floor_cycles", "CPI_LOW", "CPI_HIGH", "BRANCH_LOW",
+           "BRANCH_HIGH", "EXCEPTION_CYCLES_LOW", "EXCEPTION_CYCLES_HIGH"]
 
 #: core clock of the model (codegen.render.CPU_HZ)
 CLOCK_HZ = float(CPU_HZ)
@@ -77,6 +78,24 @@ PREFETCH_LINES, LINE_BYTES = 4, 32
 FLASH_BASE, FLASH_END = 0x00000000, 0x00100000
 #: pipeline refill after a taken branch (Cortex-M4 TRM: P = 1..3)
 BRANCH_REFILL = 2
+
+#: The budget's coarser instruction-clock bound (codegen.budget.cycles; the emulator's C clock
+#: hook prices instructions with its conservative end). CPI_LOW: single-cycle issue.
+#: CPI_HIGH: covers 2-cycle loads/stores and VLDR, 3-cycle VMLA and the
+#: 14-cycle VDIV/VSQRT amortized (Cortex-M4 TRM instruction timings;
+#: TOOLCHAIN-FACTS measures ~1.75 cycles per instruction for newlib sinf on
+#: the M4F cost model). BRANCH_LOW/HIGH: the pipeline refill P = 1..3 of a
+#: taken branch (Cortex-M4 TRM, "B: 1 + P"); the high end adds the flash
+#: wait states of a fetch the prefetch buffer does not hold.
+CPI_LOW = 1.0
+CPI_HIGH = 2.0
+BRANCH_LOW = 1
+BRANCH_HIGH = 3
+#: Exception entry + return: 12 + 10 cycles with no FP context to stack;
+#: the high end adds lazy stacking of the 18 FP words on entry and their
+#: restore on return (Cortex-M4 TRM, "Exception handling"; ARM AN298).
+EXCEPTION_CYCLES_LOW = 22
+EXCEPTION_CYCLES_HIGH = 22 + 2 * 18
 
 _CONDS = ("eq", "ne", "cs", "hs", "cc", "lo", "mi", "pl", "vs", "vc", "hi", "ls", "ge", "lt", "gt", "le", "al")
 _INT1 = set("add adc sub sbc rsb and orr eor bic orn mov mvn cmp cmn tst teq lsl lsr asr ror rrx ubfx "

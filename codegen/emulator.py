@@ -6,7 +6,7 @@ Cortex-M4 (``UC_MODE_THUMB | UC_MODE_MCLASS``). Two ways to run it:
 * :meth:`Tm4c1294.boot` and :meth:`Tm4c1294.call` (the budget's cycle
   count, the firmware tests): from the reset vector to the SysTick enable,
   then single functions called directly;
-* :meth:`Tm4c1294.run_until` (firmware in the loop, ``verify.firmware_loop``):
+* :meth:`Tm4c1294.run_until` (firmware in the loop, ``verify.board.firmware_loop``):
   the whole image on the emulated instruction clock -- SysTick ticks,
   exception entry and return of its handler, WFI, the watchdog and its
   reset -- while the caller sets the analog inputs and reads the actuator
@@ -91,7 +91,8 @@ import tempfile
 import numpy as np
 
 from . import render
-from .errors import CodegenError
+from .cycles import BRANCH_HIGH, CPI_HIGH
+from .errors import BudgetError, CodegenError
 
 __all__ = ["EmulatorError", "Tm4c1294", "clock_library", "EXCEPTION_ENTRY_CYCLES", "EXCEPTION_RETURN_CYCLES",
            "FLASH", "SRAM"]
@@ -224,10 +225,8 @@ def clock_library():
 
 def _budget_cost_model():
     """(cycles per instruction, extra cycles per taken branch): budget.cycles' conservative end."""
-    from . import budget
-
     ws = render.clock_plan()["flash_wait_states"]
-    return float(budget.CPI_HIGH), float(budget.BRANCH_HIGH + ws)
+    return float(CPI_HIGH), float(BRANCH_HIGH + ws)
 
 
 # ------------------------------------------------------------------ peripheral models
@@ -877,8 +876,6 @@ class Tm4c1294:
         (int, int, int)
             r0, instructions, taken branches of the call.
         """
-        from .budget import BudgetError
-
         arm = self._arm
         mu = self._mu
         addr = self.symbols[name][0] & ~1

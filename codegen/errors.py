@@ -1,6 +1,6 @@
 """Errors raised by the code generator."""
 
-__all__ = ["CodegenError"]
+__all__ = ["CodegenError", "BudgetError"]
 
 
 class CodegenError(RuntimeError):
@@ -12,3 +12,8 @@ class CodegenError(RuntimeError):
     not fit the target. Invalid *inputs* (prefix, law fields) raise
     ``ValueError`` instead.
     """
+
+
+class BudgetError(CodegenError):
+    """A budget was missed, or the image cannot be analysed (recursion,
+    indirect call, dynamic stack)."""
