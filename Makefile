@@ -69,39 +69,39 @@ setup: $(STAMP) cross
 # every design, full length; a design whose verification fails is not
 # installed and makes this target fail
 synth: setup
-	$(PY) -m verify.pipeline --jobs $(JOBS) --command "make synth" $(DESIGNS)
+	$(PY) -m verify.driver.pipeline --jobs $(JOBS) --command "make synth" $(DESIGNS)
 
 # firmware in the loop over each robot design's whole duration: the image from its reset
 # vector in the emulated TM4C1294 against the simulated plant (make synth runs the first 0.5 s)
 fil: setup
-	$(PY) -m verify.firmware_loop $(DESIGNS)
+	$(PY) -m verify.driver.full_fil $(DESIGNS)
 
-# every design's full robustness campaign (verify.campaign: [campaign] runs, 1375 drawn plants each) on a
+# every design's full robustness campaign (verify.campaigns.campaign: [campaign] runs, 1375 drawn plants each) on a
 # local Dask cluster of this machine's cores, or SCHEDULER=tcp://host:8786; reports in build/campaigns/;
 # RUNS=64 for a quick look (the report then says the statement needs more runs)
 SCHEDULER ?=
 RUNS ?=
 campaign: setup
-	$(PY) -m verify.campaign $(if $(SCHEDULER),--scheduler $(SCHEDULER)) $(if $(RUNS),--runs $(RUNS)) $(DESIGNS)
+	$(PY) -m verify.driver.full_campaign $(if $(SCHEDULER),--scheduler $(SCHEDULER)) $(if $(RUNS),--runs $(RUNS)) $(DESIGNS)
 
 # regenerate the golden figures (designs/golden/*.json) from fresh builds, full length and the
 # end-to-end test's window, then measure each figure's spread under the perturbations that stand
-# for another machine (verify.perturb --record: its tolerance follows from it); review the diff
+# for another machine (verify.campaigns.perturb --record: its tolerance follows from it); review the diff
 golden: setup
-	$(PY) -m verify.pipeline --jobs $(JOBS) --update-golden --command "make golden" --out build $(DESIGNS)
-	$(PY) -m verify.pipeline --jobs $(JOBS) --update-golden --duration 0.5 --command "make golden" --out build/short $(DESIGNS)
-	$(PY) -m verify.perturb --record --jobs $(JOBS) $(DESIGNS)
-	$(PY) -m verify.perturb --record --jobs $(JOBS) --duration 0.5 $(DESIGNS)
+	$(PY) -m verify.driver.pipeline --jobs $(JOBS) --update-golden --command "make golden" --out build $(DESIGNS)
+	$(PY) -m verify.driver.pipeline --jobs $(JOBS) --update-golden --duration 0.5 --command "make golden" --out build/short $(DESIGNS)
+	$(PY) -m verify.campaigns.perturb --record --jobs $(JOBS) $(DESIGNS)
+	$(PY) -m verify.campaigns.perturb --record --jobs $(JOBS) --duration 0.5 $(DESIGNS)
 
 # every design built full length as another machine would build it (solver tolerances x100 and /100,
 # inputs moved by ulps, BLAS on 1 and 4 threads): every gate and golden must pass (make test runs
 # the same on the end-to-end window, tests/test_perturbation.py); the table: each figure's spread
 # every robot law family on four robots of example-robot-data, default options (build/foreign/table.md)
 foreign: setup
-	$(PY) -m verify.foreign_sweep --out build/foreign
+	$(PY) -m verify.sweeps.foreign_sweep --out build/foreign
 
 perturb: setup
-	$(PY) -m verify.perturb --jobs $(JOBS) --table $(DESIGNS)
+	$(PY) -m verify.campaigns.perturb --jobs $(JOBS) --table $(DESIGNS)
 
 # every design's generated step under libFuzzer (clang, installed when missing and root),
 # FUZZ_SECONDS each; without clang the seeded sanitizer attack, longer than in make test
@@ -116,18 +116,18 @@ fuzz: setup
 misra: setup
 	@if ! command -v cppcheck >/dev/null 2>&1 && [ "$$(id -u)" = "0" ] && command -v apt-get >/dev/null 2>&1; then \
 	  echo "installing cppcheck (apt)"; apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq cppcheck >/dev/null; fi
-	$(PY) -m verify.misra $(DESIGNS)
+	$(PY) -m verify.sweeps.misra $(DESIGNS)
 
 # docs/OPTIONS.md from the option schemas, docs/REFUSED_INPUTS.md from the refusal catalogue
 docs: setup
-	$(PY) -m verify.options_doc
-	$(PY) -m verify.refusals
+	$(PY) -m verify.driver.options_doc
+	$(PY) -m verify.driver.refusals
 
 test: setup
 	$(PY) -m pytest -q -n auto --dist worksteal
 
 bench: setup
-	$(PY) -m verify.bench
+	$(PY) -m verify.sweeps.bench
 
 clean:
 	rm -rf build

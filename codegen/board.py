@@ -22,7 +22,7 @@ target):
    ``<p>_board_init``.
 
 :class:`BoardSpec` holds every number of it, already validated; it is
-built from a design file's ``[board]`` table by :mod:`verify.board` (the
+built from a design file's ``[board]`` table by :mod:`verify.board.table` (the
 stages only import backwards: codegen never imports synth, so the option
 schema lives there). This module also has the TM4C1294NCPDT / EK-TM4C1294XL
 pin tables (:data:`AIN_PINS`, :data:`M0PWM_PINS`, :data:`GPIO_PINS`,
@@ -241,7 +241,7 @@ OUTPUT_TIMINGS = ("end_of_step", "next_tick")
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class BoardSpec:
-    """Every number of a robot design's board layer, validated (built by :func:`verify.board.board_spec`).
+    """Every number of a robot design's board layer, validated (built by :func:`verify.board.table.board_spec`).
 
     Attributes
     ----------
@@ -294,7 +294,7 @@ class BoardSpec:
     latency_s : float or None
         ``end_of_step``: the bound on the time from the tick to the write that
         the loops are run with (set from the image's cycle count,
-        :func:`verify.board.output_latency`; None: not known yet, the period
+        :func:`verify.board.table.output_latency`; None: not known yet, the period
         is the bound). Not part of the sources or their digest.
     reference : BoardReference
     notes : tuple of str
@@ -669,7 +669,7 @@ class HostBoard:
     def c_entry(self) -> tuple[int, int, int]:
         """Addresses of ``<p>_fw_step``, ``<p>_board_estimate`` and this board's state struct.
 
-        For a loop written in C that calls the board itself (``verify.compiled_loop``); the
+        For a loop written in C that calls the board itself (``verify.loops.compiled_loop``); the
         state stays owned by this object.
         """
         addr = ctypes.c_void_p
@@ -680,7 +680,7 @@ class HostBoard:
         """Addresses of ``<p>_board_reference`` and of the law's ``<p>_certificate`` (None without one).
 
         For a loop written in C that evaluates the certificate on what each step saw
-        (``verify.compiled_loop.board_loop``).
+        (``verify.loops.compiled_loop.board_loop``).
         """
         addr = ctypes.c_void_p
         try:

@@ -216,7 +216,7 @@ class HostController:
         """Addresses of ``<prefix>_step`` and of this controller's state struct.
 
         For a loop written in C that calls the step itself
-        (``verify.compiled_loop``); the state stays owned by this object.
+        (``verify.loops.compiled_loop``); the state stays owned by this object.
         """
         return ctypes.cast(self._step, ctypes.c_void_p).value, ctypes.addressof(self._state)
 

@@ -3,7 +3,7 @@
 Two machines that run the same commit from the same lock file still differ
 in the last bits: NumPy and OpenBLAS pick their kernels by CPU, so the data
 an interior-point solver sees, and the point where it stops inside its
-tolerance, differ (TOOLCHAIN-FACTS.md). ``verify.perturb`` builds every
+tolerance, differ (TOOLCHAIN-FACTS.md). ``verify.campaigns.perturb`` builds every
 design under perturbations that stand for such a machine, each one given
 to the build processes by the environment variable :data:`ENV` (a JSON
 object), so that the pipeline's worker processes see it too:

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import codegen
 from verify import attack
-from verify.pipeline import prepare
+from verify.driver.pipeline import prepare
 
 DESIGNS = sorted((Path(__file__).resolve().parent.parent / "designs").glob("*.toml"))
 #: steps of the attack on the broken wrapper (it fails within the first few)

@@ -1,4 +1,4 @@
-"""verify.bench: the figures it reports follow from the counts it measures, by its stated model."""
+"""verify.sweeps.bench: the figures it reports follow from the counts it measures, by its stated model."""
 
 import shutil
 import subprocess
@@ -8,8 +8,8 @@ import pytest
 
 from codegen import casadi_c, cycles
 from codegen import spec as spec_mod
-from verify import bench
-from verify.pipeline import prepare
+from verify.sweeps import bench
+from verify.driver.pipeline import prepare
 
 DESIGNS = Path(__file__).resolve().parent.parent / "designs"
 HAVE_ARM = shutil.which("arm-none-eabi-gcc") is not None

@@ -16,7 +16,7 @@ import plants
 from synth.errors import DesignError
 from synth.laws import blf
 from synth.options import OptionError
-from verify import tolerances
+from verify.checks import tolerances
 
 RATE = 1000.0
 

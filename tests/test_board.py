@@ -21,8 +21,11 @@ from synth.options import OptionError
 from synth.references import JointTrajectory
 from synth.references.joint_space import min_jerk
 from synth.references.joint_trajectory import PERIODIC_MATCH_REL, tabulate
-from verify import board, pipeline, tolerances
-from verify.closed_loop import FirmwareController, simulate
+from verify.board import table as board
+from verify.driver import pipeline
+from verify.checks import tolerances
+from verify.loops.controllers import FirmwareController
+from verify.loops.closed_loop import simulate
 
 EPS32 = float(np.finfo(np.float32).eps)
 #: counts -> rad in float32 against the double closed form: q_ref + (c - c_ref) * g is two roundings

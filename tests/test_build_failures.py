@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from verify import pipeline
-from verify.divergence import DIVERGED_FACTOR, LoopDiverged
+from verify.driver import pipeline
+from verify.loops.divergence import DIVERGED_FACTOR, LoopDiverged
 
 FAMILY = Path(__file__).resolve().parent / "outside_families" / "toy_pd.py"
 
@@ -69,7 +69,7 @@ def test_a_runaway_that_stays_finite_is_divergence_too():
     import types
 
     import plants
-    from verify.divergence import check_run
+    from verify.loops.divergence import check_run
 
     plant = plants.load("arm2")
     period, slope = 1e-3, 5000.0                      # the elbow's speed grows 5000 rad/s every second
@@ -126,7 +126,7 @@ def test_a_runaway_internal_state_is_the_laws_divergence():
     import types
     import warnings
 
-    from verify.closed_loop import per_step_comparison
+    from verify.checks.per_step import per_step_comparison
 
     law, period = _runaway_law(), 1e-3
     traj = types.SimpleNamespace(t=np.arange(20) * period, y=np.zeros((20, 2)), r=np.zeros((20, 1)))
@@ -145,7 +145,7 @@ def test_a_non_finite_internal_state_in_a_run_is_divergence():
     import types
 
     import plants
-    from verify.divergence import check_run
+    from verify.loops.divergence import check_run
 
     plant = plants.load("arm2")
     z = np.ones((30, 2))

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from verify.pipeline import KILL_AT_ENV, build
+from verify.driver.pipeline import KILL_AT_ENV, build
 
 SOURCE = Path(__file__).resolve().parent.parent / "designs" / "cart_table_lmi.toml"
 #: a short run: the kill points are what matters, not the run
@@ -32,7 +32,7 @@ def good_build(design, tmp_path_factory):
 
 def _killed_build(design: Path, out: Path, point: str) -> int:
     env = {**os.environ, KILL_AT_ENV: point}
-    r = subprocess.run([sys.executable, "-m", "verify.pipeline", "--out", str(out), "--duration", DURATION,
+    r = subprocess.run([sys.executable, "-m", "verify.driver.pipeline", "--out", str(out), "--duration", DURATION,
                         "--no-plots", str(design)], env=env, capture_output=True, text=True, timeout=300)
     return r.returncode
 
@@ -62,7 +62,7 @@ def test_kill_between_the_renames_restores_the_set_aside_build(design, good_buil
     """The one window where no build/<name> exists: the old one is .<name>.old.<pid> and comes back."""
     import shutil
 
-    from verify.pipeline import _recover
+    from verify.driver.pipeline import _recover
 
     out = tmp_path / "out"
     shutil.copytree(good_build, out / good_build.name)

@@ -1,4 +1,4 @@
-"""Robustness campaigns (verify.campaign): the sample-size bound, seeded draws, Dask runs, the C loop's noise.
+"""Robustness campaigns (verify.campaigns.campaign): the sample-size bound, seeded draws, Dask runs, the C loop's noise.
 
 Expected values are closed forms (the sample-size bound, the Clopper-Pearson
 bound against SciPy's binomial), the Python loop (the independent model of
@@ -22,8 +22,11 @@ from scipy.stats import binom
 import codegen
 from codegen.board import HostBoard
 from synth.options import OptionError
-from verify import campaign, pipeline, tolerances
-from verify.closed_loop import FirmwareController, simulate
+from verify.campaigns import campaign
+from verify.driver import full_campaign, pipeline
+from verify.checks import tolerances
+from verify.loops.controllers import FirmwareController
+from verify.loops.closed_loop import simulate
 
 ARM2 = "designs/arm2_pdff.toml"
 CART = "designs/cart_table_lmi.toml"
@@ -150,7 +153,7 @@ def test_campaign_on_a_scheduler_started_separately(arm2, tmp_path):
                                        "--nthreads", "1", "--nworkers", "1", "--no-dashboard"],
                                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
         out = tmp_path / "campaigns"
-        assert campaign.main(["--scheduler", address, "--runs", "6", "--no-plots", "--out", str(out), ARM2]) == 0
+        assert full_campaign.main(["--scheduler", address, "--runs", "6", "--no-plots", "--out", str(out), ARM2]) == 0
         m = json.loads((out / "arm2_pdff" / "metrics.json").read_text())
         assert m["campaign"]["runs"] == 6 and m["campaign"]["cores"] == 1
         runs = json.loads((out / "arm2_pdff" / "campaign_runs.json").read_text())
@@ -266,7 +269,7 @@ def test_state_loop_needs_its_reason_and_its_own_noise():
 def test_what_the_design_files_say_of_their_failing_campaigns(tmp_path, design, without_delay, with_delay):
     """The comments above these designs' [campaign] tables: on the model's own plant, the generated step on
     the plant state passes or fails with and without one sample of delay, as they say."""
-    from verify import compiled_loop
+    from verify.loops import compiled_loop
 
     path = f"designs/{design}.toml"
     st = pipeline.prepare(path)

@@ -22,8 +22,9 @@ from codegen.host import STATUS_NONFINITE_INPUT, STATUS_OUTSIDE_CERTIFICATE, Hos
 from codegen.spec import BOARD_STATUS_BITS, STATUS_FLAGS
 from synth.law import Law, make_certificate
 from synth.laws import blf
-from verify.closed_loop import CERTIFICATE_REL_F32, Trajectory, certificate_comparison
-from verify.pipeline import certificate_gate, prepare
+from verify.checks.per_step import CERTIFICATE_REL_F32, certificate_comparison
+from verify.loops.closed_loop import Trajectory
+from verify.driver.pipeline import certificate_gate, prepare
 
 #: the families with a certificate and the design file each is tested on (the smallest one)
 CERTIFIED = {"blf": "biped6_blf", "pd_feedforward": "arm2_pdff", "lmi_output_feedback": "cart_table_lmi",

@@ -1,4 +1,4 @@
-"""verify.closed_loop: the numpy wrapper, the per-step comparison, the C replays on all rows at once, kept runs.
+"""verify.loops.closed_loop: the numpy wrapper, the per-step comparison, the C replays on all rows at once, kept runs.
 
 The batched C paths (``host_step_from_state(...).many``,
 ``host_certificate(...).many``) must give, bit for bit, what one call per
@@ -19,11 +19,12 @@ import pytest
 
 import codegen
 from codegen.host import HostController
-from verify.closed_loop import (STATUS_FAULT, STATUS_NONFINITE_INPUT, STATUS_OK, STATUS_SATURATED, NumpyController,
-                                Trajectory, certificate_comparison, host_certificate, host_step_from_state,
-                                per_step_comparison, simulate)
-from verify.numpy_runs import load_numpy_run, numpy_run_key, store_numpy_run
-from verify.pipeline import prepare
+from verify.loops.closed_loop import (STATUS_FAULT, STATUS_NONFINITE_INPUT, STATUS_OK, STATUS_SATURATED, Trajectory,
+                                      simulate)
+from verify.loops.controllers import NumpyController
+from verify.checks.per_step import certificate_comparison, host_certificate, host_step_from_state, per_step_comparison
+from verify.loops.numpy_runs import load_numpy_run, numpy_run_key, store_numpy_run
+from verify.driver.pipeline import prepare
 
 #: the designs tested: a law with internal state and a certificate (BLF) and one without a certificate (PID)
 DESIGNS = ("biped6_blf", "biped6_pid")
@@ -207,7 +208,7 @@ def test_a_missing_broken_or_foreign_file_is_not_read(seed003_pair, tmp_path):
 
 def test_the_compared_run_is_read_from_the_kept_one(seed003_pair, tmp_path, monkeypatch):
     """compared_run with the PID design's kept run gives the run it computes, without running the loop."""
-    from verify import pipeline
+    from verify.driver import pipeline
 
     blf, pid = seed003_pair["biped6_blf"], seed003_pair["biped6_pid"]
     assert pipeline.compared_by_others(pid) and pipeline.compared_by_others(blf)

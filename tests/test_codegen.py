@@ -32,7 +32,7 @@ from codegen.host import (STATUS_FAULT, STATUS_NONFINITE_INPUT, STATUS_OK,
                           STATUS_SATURATED, HostController)
 
 from synth.law import Law
-from verify import tolerances
+from verify.checks import tolerances
 from tests.codegen_laws import arm_law
 
 EPS32 = float(np.finfo(np.float32).eps)

@@ -1,4 +1,4 @@
-"""The closed loop in C (verify.compiled_loop) against the Python loop it replaces."""
+"""The closed loop in C (verify.loops.compiled_loop) against the Python loop it replaces."""
 
 import dataclasses
 from pathlib import Path
@@ -8,9 +8,11 @@ import pytest
 
 import codegen
 from codegen.host import HostController
-from verify import compiled_loop, pipeline
-from verify.closed_loop import NumpyController, simulate
-from verify.tolerances import COMPILED_LOOP_REL
+from verify.loops import compiled_loop
+from verify.driver import pipeline
+from verify.loops.controllers import NumpyController
+from verify.loops.closed_loop import simulate
+from verify.checks.tolerances import COMPILED_LOOP_REL
 
 DESIGNS_DIR = Path(__file__).resolve().parent.parent / "designs"
 
@@ -73,7 +75,7 @@ def test_references_at_once_are_the_per_sample_ones(built):
 def test_the_measured_loop_in_c_is_the_python_one(built, tmp_path):
     """FirmwareController (potentiometers, fw_step, PWM pins, driver, delay) compiled against its Python step."""
     from codegen.board import HostBoard
-    from verify.closed_loop import FirmwareController
+    from verify.loops.controllers import FirmwareController
 
     st, _ = built
     spec, _ = pipeline.board_of(st)
@@ -110,7 +112,7 @@ def test_a_scaled_plant_is_one_compiled_integrator_for_every_draw(tmp_path):
     loop gives the Python loop's run on the drawn plant."""
     import pinocchio as pin
 
-    from verify.plant_sim import RobotSimulator
+    from verify.loops.plant_sim import RobotSimulator
 
     st = pipeline.prepare(DESIGNS_DIR / "arm2_pdff.toml", duration=0.2)
     plant, sc = st.plant, st.scenario

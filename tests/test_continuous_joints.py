@@ -17,8 +17,8 @@ from plants.model import configuration_box
 from plants.reference import PinocchioDynamics
 from synth.options import OptionError
 from synth.references import constructor
-from verify import pipeline
-from verify.board import board_spec
+from verify.driver import pipeline
+from verify.board.table import board_spec
 
 HERE = Path(__file__).resolve().parent / "robots"
 URDF = HERE / "arm2_continuous.urdf"
@@ -78,7 +78,7 @@ def test_a_design_on_continuous_joints_builds_through_every_gate(tmp_path):
     assert m["verification"] == "pass"
     names = {c["name"] for c in m["checks"]}
     assert {"per_step", "joint_range (generated_c)", "firmware_in_the_loop", "board readiness"} <= names
-    # the measured loop's own checks are board readiness's (verify.readiness): the image ships
+    # the measured loop's own checks are board readiness's (verify.checks.readiness): the image ships
     assert m["board_readiness"]["ready"]
     assert "measured_loop: safe_state" in {g["name"] for g in m["board_readiness"]["gates"]}
     assert any("Continuous joints" in n for n in m["measured_loop"]["notes"])

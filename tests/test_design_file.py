@@ -1,8 +1,8 @@
-"""verify.design_file: structure of design files, variants and grids."""
+"""verify.driver.design_file: structure of design files, variants and grids."""
 
 import pytest
 
-from verify import design_file as df
+from verify.driver import design_file as df
 
 BASE = """
 title = "t"

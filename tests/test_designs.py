@@ -12,8 +12,9 @@ from pathlib import Path
 
 import pytest
 
-from verify import attack, golden
-from verify.pipeline import build
+from verify import attack
+from verify.checks import golden
+from verify.driver.pipeline import build
 
 DESIGNS = sorted((Path(__file__).resolve().parent.parent / "designs").glob("*.toml"))
 #: steps of the seeded attack on each design's generated step, under AddressSanitizer and UBSan

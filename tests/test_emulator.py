@@ -22,7 +22,7 @@ import pytest
 
 import codegen
 from codegen.emulator import EXCEPTION_ENTRY_CYCLES, EmulatorError, Tm4c1294
-from verify import pipeline
+from verify.driver import pipeline
 
 HAVE_ARM = shutil.which("arm-none-eabi-gcc") is not None
 NEED_ARM = pytest.mark.skipif(not HAVE_ARM, reason="arm-none-eabi-gcc not found: install with "

@@ -1,8 +1,8 @@
-"""Tests of verify.firmware_loop: the whole image of arm2_pdff in the loop of its plant.
+"""Tests of verify.board.firmware_loop: the whole image of arm2_pdff in the loop of its plant.
 
 The right image agrees with the host closed loop of its board layer (an
 independent run: the host build's ``<p>_fw_step`` in
-:class:`verify.closed_loop.FirmwareController`); a wrong image -- the
+:class:`verify.loops.controllers.FirmwareController`); a wrong image -- the
 SysTick reload 2 % off in the ELF, the ADC calibration 1.2 % off, the
 watchdog kicks lost, a step that overruns -- fails, each for its reason.
 """
@@ -16,7 +16,8 @@ import pytest
 import codegen
 from codegen import budget
 from codegen.emulator import Tm4c1294
-from verify import board as board_mod, firmware_loop, pipeline
+from verify.board import table as board_mod, firmware_loop
+from verify.driver import pipeline
 
 HAVE_ARM = shutil.which("arm-none-eabi-gcc") is not None
 pytestmark = pytest.mark.skipif(not HAVE_ARM, reason="arm-none-eabi-gcc not found: install with "

@@ -1,4 +1,4 @@
-"""verify.foreign_sweep: its 24 design files are valid design files, with the amplitudes and rates it states."""
+"""verify.sweeps.foreign_sweep: its 24 design files are valid design files, with the amplitudes and rates it states."""
 
 import tomllib
 
@@ -7,7 +7,8 @@ import pytest
 
 import plants
 from tests.foreign_robots import erd_urdf
-from verify import design_file, foreign_sweep
+from verify.driver import design_file
+from verify.sweeps import foreign_sweep
 
 
 @pytest.mark.parametrize("robot", sorted(foreign_sweep.ROBOTS))

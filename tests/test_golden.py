@@ -1,4 +1,4 @@
-"""verify.golden: a drifted figure fails, tolerances derived per class and spread, the files cover every design."""
+"""verify.checks.golden: a drifted figure fails, tolerances derived per class and spread, the files cover every design."""
 
 import copy
 import json
@@ -6,14 +6,14 @@ from pathlib import Path
 
 import pytest
 
-from verify import golden, tolerances
+from verify.checks import golden, tolerances
 
 DESIGNS = sorted((Path(__file__).resolve().parent.parent / "designs").glob("*.toml"))
 
 METRICS = {"design_summary": {"kp": 2.0, "relative_margins": {"a": 0.01}}, "scenario": {"claim": False},
            "campaign": {"failures": 3},
            "tracking": {"numpy": {"rms_error": [0.1, 0.2]}, "generated_c": {"rms_error": [0.1, 0.2]}}}
-#: spreads measured (as verify.perturb --record would) for the toy figures
+#: spreads measured (as verify.campaigns.perturb --record would) for the toy figures
 SPREADS = {"design_summary.kp": 1e-6, "tracking.numpy.rms_error": [0.0, 0.0],
            "tracking.generated_c.rms_error": [1e-5, 0.0], "campaign.failures": 1}
 

@@ -83,13 +83,13 @@ def test_unknown_option_and_slow_rate(arm3):
 
 def test_default_weights_keep_the_damping_floor_within_the_lightest_joint():
     """Unset gamma and rho on a robot with a light distal link (the TriFinger finger): kappa / m_light is at most
-    half the default board's velocity filter corner (verify.board's divisor), with m_light recomputed here from
+    half the default board's velocity filter corner (verify.board.table's divisor), with m_light recomputed here from
     Pinocchio's crba at the design's configurations; on biped6 (heavy links) the seed-level 3.2 and 0.1 stay."""
     from plants.model import configuration_box
     from plants.reference import PinocchioDynamics
     from synth.laws import hinf_continuous as hc
     from tests.foreign_robots import erd_urdf
-    from verify.board import DEFAULT_CUTOFF_DIVISOR
+    from verify.board.table import DEFAULT_CUTOFF_DIVISOR
 
     assert hc.ESTIMATOR_CUTOFF_DIVISOR == DEFAULT_CUTOFF_DIVISOR
     finger = plants.load_urdf(erd_urdf("finger_edu_description/robots/finger_edu.urdf"))

@@ -98,7 +98,7 @@ def test_default_weights_fit_a_light_robot():
     """Defaults on a robot with a light wrist (the TriFinger finger of example-robot-data) at 100 Hz: the derived
     gamma, rho and bandwidth keep the damping floor within the lightest joint's budget (m_j from Pinocchio's crba
     on a grid of the joint box, computed here), leave each velocity pole at the board's filter corner
-    (verify.board's divisor) and give an HJI matrix Q (the docstring's entries, written here) positive at eps_w;
+    (verify.board.table's divisor) and give an HJI matrix Q (the docstring's entries, written here) positive at eps_w;
     the design then passes its own checks. arm3 with the seed's options keeps gamma = 3.2, rho = 0.1."""
     import itertools
 
@@ -106,7 +106,7 @@ def test_default_weights_fit_a_light_robot():
     from plants.reference import PinocchioDynamics
     from synth.solvers.model_bounds import model_bounds
     from tests.foreign_robots import erd_urdf
-    from verify.board import DEFAULT_CUTOFF_DIVISOR
+    from verify.board.table import DEFAULT_CUTOFF_DIVISOR
 
     assert hpg.ESTIMATOR_CUTOFF_DIVISOR == DEFAULT_CUTOFF_DIVISOR
     finger = plants.load_urdf(erd_urdf("finger_edu_description/robots/finger_edu.urdf"))

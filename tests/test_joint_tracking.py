@@ -12,10 +12,11 @@ import plants
 import synth
 from synth.options import OptionError
 from synth.references import waypoints
-from verify.closed_loop import NumpyController, Trajectory, simulate
+from verify.loops.controllers import NumpyController
+from verify.loops.closed_loop import Trajectory, simulate
 from verify.scenarios import joint_tracking as jt
 from verify.scenarios import Compared, scenario_module
-from verify import tolerances
+from verify.checks import tolerances
 from tests.foreign_robots import erd_urdf
 
 #: the robot-law families (x = [q, v], r = [q_d, v_d, a_d], u = tau)
@@ -247,7 +248,7 @@ def test_every_robot_family_builds_on_ur5(family, tmp_path):
     """A design file with example-robot-data's UR5 and each robot law family: the pipeline designs it,
     generates and builds the C, runs both loops in joint_tracking, and every check passes."""
 
-    from verify.pipeline import build
+    from verify.driver.pipeline import build
 
     urdf = erd_urdf("ur_description/urdf/ur5_robot.urdf")
     rate = UR5_RATE[family]

@@ -12,7 +12,7 @@ import pytest
 
 import plants
 from synth.references.joint_space import sinusoids, waypoints
-from verify.closed_loop import Trajectory
+from verify.loops.closed_loop import Trajectory
 from verify.scenarios.joint_tracking import limit_checks
 
 RATE = 1000.0

@@ -1,4 +1,4 @@
-"""Margins of the loop as it runs (verify.loop_margins), each figure against something independent.
+"""Margins of the loop as it runs (verify.checks.loop_margins), each figure against something independent.
 
 - the plant's linearization against finite differences of its articulated-body
   forward dynamics, the law's against finite differences of its numpy step
@@ -28,7 +28,7 @@ import pytest
 from scipy import signal
 from scipy.integrate import solve_ivp
 
-from verify import loop_margins as lm
+from verify.checks import loop_margins as lm
 
 T = 0.01  # s, 100 Hz: the slow loops of seed 000
 MASS = 1.0
@@ -340,7 +340,7 @@ def test_gate_names_the_worst_joint_and_figure():
 
 @pytest.fixture(scope="module")
 def arm2():
-    from verify import pipeline
+    from verify.driver import pipeline
 
     st = pipeline.prepare("designs/arm2_pdff.toml", duration=0.5)
     spec, why = pipeline.board_of(st)

@@ -1,11 +1,11 @@
-"""verify.metrics against closed forms."""
+"""verify.checks.metrics against closed forms."""
 
 import numpy as np
 import pytest
 
-from verify.closed_loop import STATUS_SATURATED, Trajectory
-from verify.metrics import (joint_limit_figures, limit_violations, mse_over_time, rise_time, settling_time, step_response,
-                            tracking_metrics, trajectory_agreement)
+from verify.loops.closed_loop import STATUS_SATURATED, Trajectory
+from verify.checks.metrics import (joint_limit_figures, limit_violations, mse_over_time, rise_time, settling_time,
+                                   step_response, tracking_metrics, trajectory_agreement)
 
 
 def _traj(err, u, period=0.01, status=None):

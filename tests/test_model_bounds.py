@@ -12,7 +12,7 @@ import plants
 from plants.reference import PinocchioDynamics
 from synth.solvers import model_bounds as mb
 from synth.solvers.model_bounds import IntervalProgram, model_bounds
-from verify import tolerances
+from verify.checks import tolerances
 from tests.foreign_robots import erd_urdf
 
 # Pelican parameters (plants/robots/arm2.urdf; Kelly, Santibanez & Loria 2005, Table 5.1)

@@ -5,7 +5,7 @@ import re
 
 import synth
 from synth import references
-from verify import options_doc
+from verify.driver import options_doc
 from verify.scenarios import SCENARIOS
 
 

@@ -19,7 +19,7 @@ import pytest
 import plants
 import synth
 from synth.contract import check_family
-from verify import pipeline
+from verify.driver import pipeline
 
 ROOT = Path(__file__).resolve().parent.parent
 EXAMPLE = ROOT / "examples" / "slotine_li"
@@ -68,7 +68,8 @@ def test_the_regressor_at_the_true_parameters_is_pinocchios_inverse_dynamics():
 def test_the_adaptation_moves_a_wrong_estimate_toward_the_urdf(tmp_path):
     """Started 30 % light, the estimate of the arm's first body (which carries the gravity load) rises."""
     st = pipeline.prepare(DESIGN, duration=1.0)
-    from verify.closed_loop import NumpyController, simulate
+    from verify.loops.controllers import NumpyController
+    from verify.loops.closed_loop import simulate
 
     traj = simulate(st.scenario, NumpyController(st.law))
     assert traj.z[0, 0] == pytest.approx(0.7)

@@ -12,7 +12,7 @@ from synth.laws import pd_feedforward as pdf
 from synth import references
 from synth.errors import DesignError
 from synth.options import OptionError
-from verify import tolerances
+from verify.checks import tolerances
 
 #: seed 002's reading (Kp = kp I, the textbook's constants): the tests of the Kelly arithmetic use it; the
 #: default coordinates and norms are tested apart (test_inertia_coordinates_*)
@@ -162,9 +162,9 @@ def test_default_box_is_the_reference_range_plus_the_margin(arm2, circle):
 
 def test_default_bandwidth_keeps_the_fastest_pole_at_the_board_filter(arm2, circle):
     """Unset bandwidth: w = min(30, w_est m_min / (2 zeta m_max)), w_est the corner of the default board's
-    velocity filter (verify.board's divisor); the fastest joint pole Kv / m_min of the bandwidth rule is then at
+    velocity filter (verify.board.table's divisor); the fastest joint pole Kv / m_min of the bandwidth rule is then at
     most w_est, and a given bandwidth is used as given."""
-    from verify.board import DEFAULT_CUTOFF_DIVISOR
+    from verify.board.table import DEFAULT_CUTOFF_DIVISOR
 
     assert pdf.ESTIMATOR_CUTOFF_DIVISOR == DEFAULT_CUTOFF_DIVISOR
     w_est = 2 * np.pi * 1000.0 / DEFAULT_CUTOFF_DIVISOR

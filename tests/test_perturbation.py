@@ -1,6 +1,6 @@
 """The perturbation test on the end-to-end window: every design built as another machine would build it.
 
-Each member of :data:`verify.perturb.PERTURBATIONS` (solver tolerances
+Each member of :data:`verify.campaigns.perturb.PERTURBATIONS` (solver tolerances
 x100 and /100, every input moved by a few ulps, BLAS on one thread) builds
 each design in a process of its own, with every gate and the golden
 figures of the short window on: the build must install. The nominal build
@@ -13,7 +13,8 @@ from pathlib import Path
 import pytest
 
 from plants.perturbation import ENV, Perturbation, current
-from verify import golden, perturb
+from verify.checks import golden
+from verify.campaigns import perturb
 
 DESIGNS = sorted((Path(__file__).resolve().parent.parent / "designs").glob("*.toml"))
 #: the members run here; blas_4_threads runs in `make perturb` (the nominal run already has several)

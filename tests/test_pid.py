@@ -13,7 +13,7 @@ import plants
 from plants.reference import PinocchioDynamics
 from synth.laws import pid
 from synth.options import OptionError
-from verify import tolerances
+from verify.checks import tolerances
 
 RATE = 1000.0
 
@@ -110,10 +110,10 @@ def test_unknown_option_is_refused(plant):
 def test_default_omega_keeps_the_coupled_loops_fastest_pole_at_the_board_filter(plant):
     """sigma_max against the poles of the closed loop itself: the state matrix of M dde = -Kp e - Kd de - Ki z,
     z' = e (linearised at mid-range, written here) has its fastest pole at omega sigma_max; the default omega
-    puts it at the default board's velocity filter corner (verify.board's divisor), capped at 20 rad/s; a
+    puts it at the default board's velocity filter corner (verify.board.table's divisor), capped at 20 rad/s; a
     diagonal M gives sigma_max = 1 (the triple pole)."""
     from plants.model import configuration_box
-    from verify.board import DEFAULT_CUTOFF_DIVISOR
+    from verify.board.table import DEFAULT_CUTOFF_DIVISOR
 
     assert pid.ESTIMATOR_CUTOFF_DIVISOR == DEFAULT_CUTOFF_DIVISOR
     M = PinocchioDynamics(plant).M(0.5 * np.add(*configuration_box(plant)))

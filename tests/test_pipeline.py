@@ -1,4 +1,4 @@
-"""verify.pipeline: the gates, comparisons, variants and bad-input errors of a build."""
+"""verify.driver.pipeline: the gates, comparisons, variants and bad-input errors of a build."""
 
 import json
 import shutil
@@ -7,9 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from verify import step_bound, tolerances
-from verify.design_file import load as load_design_file
-from verify.pipeline import VerificationFailed, build, main
+from verify.checks import step_bound, tolerances
+from verify.driver.design_file import load as load_design_file
+from verify.driver.pipeline import VerificationFailed, build, main
 
 DESIGNS = Path(__file__).resolve().parent.parent / "designs"
 #: "it tracks" (ours): the tool within 1 mm of the circle in the second half of a 1 s run (the start
@@ -145,7 +145,7 @@ def test_arm2_processor_in_the_loop(arm2_build):
 
 
 def test_float32_ulp_distance():
-    from verify.closed_loop import float32_ulp_distance
+    from verify.checks.per_step import float32_ulp_distance
 
     a = np.float32(1.5)
     b = np.nextafter(np.nextafter(a, np.float32(2)), np.float32(2))
@@ -218,10 +218,10 @@ def test_a_failed_check_fails_the_build_and_keeps_the_last_good_one(tmp_path, ar
 
 @pytest.mark.parametrize("module, name, value, checks", [
     # the image's run, 0 rad off: it fails, and so the board is not ready to flash either
-    ("verify.firmware_loop", "FIL_ANGLE_COUNTS", -1.0, ["firmware_in_the_loop", "board readiness"]),
+    ("verify.board.firmware_loop", "FIL_ANGLE_COUNTS", -1.0, ["firmware_in_the_loop", "board readiness"]),
     # C vs numpy margin: ~1e-7, on the C run and on the campaign's worst run
-    ("verify.closed_loop", "CERTIFICATE_REL_F32", 1e-15, ["certificate", "campaign: certificate"]),
-    ("verify.tolerances", "COMPILED_LOOP_REL", -1.0, ["campaign: replay"]),  # C loop vs Python loop: 0 apart
+    ("verify.checks.per_step", "CERTIFICATE_REL_F32", 1e-15, ["certificate", "campaign: certificate"]),
+    ("verify.checks.tolerances", "COMPILED_LOOP_REL", -1.0, ["campaign: replay"]),  # C loop vs Python loop: 0 apart
 ])
 def test_the_firmware_loop_certificate_and_campaign_checks_fail_the_build_too(tmp_path, arm2_build, monkeypatch,
                                                                               module, name, value, checks):
@@ -272,7 +272,7 @@ def test_console_entry_point_is_the_pipeline():
     import tomllib
 
     pyproject = tomllib.loads((DESIGNS.parent / "pyproject.toml").read_text())
-    assert pyproject["project"]["scripts"]["synth-build"] == "verify.pipeline:main"
+    assert pyproject["project"]["scripts"]["synth-build"] == "verify.driver.pipeline:main"
 
 
 def test_a_missed_budget_fails_the_build_saying_by_how_much(tmp_path, monkeypatch):

@@ -7,7 +7,7 @@ import pytest
 
 import plants
 from plants.reference import PinocchioDynamics
-from verify import tolerances
+from verify.checks import tolerances
 from tests.foreign_robots import erd_urdf
 
 N_STATES = 100
@@ -122,7 +122,7 @@ def test_mdot_minus_2c_is_skew(name):
 @pytest.mark.parametrize("name", ["arm2", "arm3"])
 def test_energy_conserved_unforced(name):
     """RK4 without torque or damping: energy drift shrinks like h^4."""
-    from verify.plant_sim import RobotSimulator
+    from verify.loops.plant_sim import RobotSimulator
 
     plant = _load(name)
     rng = np.random.default_rng(5)

@@ -2,7 +2,7 @@
 
 import io
 
-from verify import progress
+from verify.loops import progress
 
 
 class _Tty(io.StringIO):

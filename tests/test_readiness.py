@@ -1,4 +1,4 @@
-"""verify.readiness: no image ships whose loop on the board fails; the verdict and its reasons."""
+"""verify.checks.readiness: no image ships whose loop on the board fails; the verdict and its reasons."""
 
 import copy
 import json
@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from verify import readiness
-from verify.pipeline import VerificationFailed, build
+from verify.checks import readiness
+from verify.driver.pipeline import VerificationFailed, build
 
 ROOT = Path(__file__).resolve().parent.parent
 

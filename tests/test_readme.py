@@ -61,7 +61,7 @@ def golden_values(design: str, sec: str = "full") -> dict:
     """The pinned values of a section of ``designs/golden/<design>.json``: dotted key -> value.
 
     Reads either format: a flat value per key, or an entry ``{"value", "class", "spread", "tol"}``
-    (``{"min", "class": "at_least"}`` for a lower bound), as verify.golden writes them now.
+    (``{"min", "class": "at_least"}`` for a lower bound), as verify.checks.golden writes them now.
     """
     data = json.loads((ROOT / "designs" / "golden" / f"{design}.json").read_text(encoding="utf-8"))
     out = {}
@@ -125,7 +125,7 @@ def test_campaign_table_is_the_golden_short_campaigns():
         n = g["campaign.runs"]
         want = [f"{n - g['campaign.failures']} of {n}", f"{100 * g['campaign.stable_fraction']:.0f} %",
                 f"{100 * g['campaign.within_limits_fraction']:.0f} %", str(g["campaign.certificate.runs_outside"]),
-                # a figure the perturbation test moves by more than 1 % is not pinned, nor quoted (verify.golden)
+                # a figure the perturbation test moves by more than 1 % is not pinned, nor quoted (verify.checks.golden)
                 f"{g['campaign.worst_rms_error']:.3g}" if "campaign.worst_rms_error" in g else "not pinned",
                 "passes" if g["campaign.nominal.passed"] else "fails"]
         assert cells == want, f"README campaign row of {name}: {cells} (golden: {want})"

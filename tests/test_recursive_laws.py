@@ -22,7 +22,7 @@ import pytest
 import plants
 import synth
 from tests.foreign_robots import erd_urdf
-from verify import bench_scaling
+from verify.sweeps import bench_scaling
 
 #: second difference of the graph sizes over the first (ours: 0 for a graph that is exactly linear in the
 #: blocks; up to ~5 % is seen, from CasADi folding constants differently at the first block's joints: 10 of

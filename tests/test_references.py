@@ -8,7 +8,7 @@ import plants
 from synth import references
 from synth.options import OptionError, Schema
 from synth.references import JointTrajectory, check_within_limits, circle
-from verify import tolerances
+from verify.checks import tolerances
 
 RATE = 1000.0
 #: the circle's IK and Pinocchio's forward kinematics agree to double precision (a few ulp of 0.3 m)

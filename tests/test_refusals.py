@@ -2,7 +2,7 @@
 
 import pytest
 
-from verify.refusals import DOC, ROWS, refusal
+from verify.driver.refusals import DOC, ROWS, refusal
 
 
 @pytest.mark.parametrize("row", ROWS, ids=[r.what for r in ROWS])

@@ -1,9 +1,9 @@
-"""verify.report: tables and plots from metrics (the end-to-end test writes whole reports)."""
+"""verify.reporting.report: tables and plots from metrics (the end-to-end test writes whole reports)."""
 
 import numpy as np
 
-from verify.closed_loop import Trajectory
-from verify.report import checks_lines, plot_tracking, variants_lines
+from verify.loops.closed_loop import Trajectory
+from verify.reporting.report import checks_lines, plot_tracking, variants_lines
 
 
 def test_checks_table_shows_each_check_and_its_figures():
@@ -39,7 +39,7 @@ def test_tracking_plots_are_written(tmp_path):
 
 
 def test_plot_envelope_keeps_every_peak_and_the_time_order():
-    from verify.report import MAX_PLOT_POINTS, envelope
+    from verify.reporting.report import MAX_PLOT_POINTS, envelope
 
     rng = np.random.default_rng(5)
     t = np.arange(50_000) * 1e-3
@@ -63,7 +63,7 @@ from pathlib import Path  # noqa: E402
 
 import pytest  # noqa: E402
 
-from verify import pipeline  # noqa: E402
+from verify.driver import pipeline  # noqa: E402
 
 DESIGNS = Path(__file__).resolve().parent.parent / "designs"
 
@@ -153,7 +153,7 @@ def test_a_build_writes_nothing_in_the_folder_it_runs_in(builds):
 
 def test_summary_names_the_command_and_marks_the_short_runs(builds):
     text = (builds["out"] / "summary.md").read_text(encoding="utf-8")
-    assert "Written by `python -m verify.pipeline " + " ".join(builds["argv_bare"]) + "`" in text
+    assert "Written by `python -m verify.driver.pipeline " + " ".join(builds["argv_bare"]) + "`" in text
     rows = {r.split("]")[0].strip("| ["): r for r in text.splitlines() if r.startswith("| [")}
     assert set(rows) == {"arm2_pdff", "bare_preview"}
     assert f"| 1 s of {BARE_OWN_RUN_S:g} s | not applicable | **short run: not a full verification** |" \
@@ -168,7 +168,7 @@ def test_report_says_at_the_top_what_it_verified(builds):
         text = _report(builds, name)
         top = text.split("## Design", 1)[0]
         assert "**short run: not a full verification**" in top
-        assert "Written by `python -m verify.pipeline " + " ".join(builds[argv]) + "`" in top
+        assert "Written by `python -m verify.driver.pipeline " + " ".join(builds[argv]) + "`" in top
         assert f"| run length | {run} |" in top
     top = _report(builds, "arm2_pdff").split("## Design", 1)[0]
     assert "| robustness campaign | 32 runs of 0.2 s | 1375 runs of 2 s" in top

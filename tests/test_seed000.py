@@ -17,7 +17,8 @@ import plants
 import synth
 from synth.options import OptionError
 from synth.references.walking import walking
-from verify.closed_loop import NumpyController, simulate
+from verify.loops.controllers import NumpyController
+from verify.loops.closed_loop import simulate
 from verify.scenarios import Compared, scenario_module, seed000
 
 #: short runs: enough samples for every figure, cheap enough for the suite
@@ -163,7 +164,7 @@ def test_section6_variant_figures_show_the_step_leaving_the_range(arm3):
 def test_internal_state_peak_reads_the_numpy_run_as_the_replay_computes_it(arm3):
     """The z windup from a numpy run's own z record equals the replay's, to the bit; a record that is not the
     numpy path (a C-like float32 z, a run with a held z) is replayed instead."""
-    from verify.closed_loop import STATUS_FAULT
+    from verify.loops.closed_loop import STATUS_FAULT
 
     design, law = _law(arm3, "hinf_block", C=[[0.0, 0.0], [0.0, 1.0]], D=[0.0, 1.0])
     scen = seed000.make(arm3, law, design, reference=None, experiment="section6", duration=SHORT_S,

@@ -21,7 +21,8 @@ import plants
 import synth
 from synth.errors import DesignError
 from synth.options import OptionError
-from verify.closed_loop import STATUS_SATURATED, NumpyController, simulate
+from verify.loops.closed_loop import STATUS_SATURATED, simulate
+from verify.loops.controllers import NumpyController
 from verify.scenarios import seed001
 
 DESIGNS = Path(__file__).resolve().parents[1] / "designs"

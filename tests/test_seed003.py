@@ -20,7 +20,8 @@ import plants
 from synth.laws import blf, pid
 from synth.options import OptionError
 from synth.references.walking import walking
-from verify.closed_loop import CasadiController, NumpyController, simulate
+from verify.loops.controllers import CasadiController, NumpyController
+from verify.loops.closed_loop import simulate
 from verify.scenarios import SCENARIOS, seed003
 from verify.scenarios.base import Compared
 

@@ -1,4 +1,4 @@
-"""verify.step_bound: the per-sample float32 bound holds, is not loose, and catches small printed errors.
+"""verify.checks.step_bound: the per-sample float32 bound holds, is not loose, and catches small printed errors.
 
 Against something independent each: the generated C of a small hand-made
 law against the same formula evaluated in long double (x86-64's 64-bit
@@ -22,10 +22,11 @@ from codegen.cfloat import c_float
 from codegen.spec import law_spec
 from codegen.host import HostController
 from synth.law import Law
-from verify import tolerances
-from verify.closed_loop import host_step_from_state, per_step_comparison, simulate
-from verify.pipeline import prepare
-from verify.step_bound import ratio_figures, step_error_bound
+from verify.checks import tolerances
+from verify.checks.per_step import host_step_from_state, per_step_comparison
+from verify.loops.closed_loop import simulate
+from verify.driver.pipeline import prepare
+from verify.checks.step_bound import ratio_figures, step_error_bound
 from tests.codegen_laws import shared_library
 
 DESIGNS = Path(__file__).resolve().parent.parent / "designs"

@@ -77,7 +77,7 @@ MAX_GAIN_PER_SAMPLE = 0.5
 
 #: the seed-level gamma and our output weight: the defaults where the robot's budget admits them
 GAMMA_SEED, RHO_CAP = 3.2, 0.1
-#: the default board's velocity filter corner is rate_hz / this (verify.board.DEFAULT_CUTOFF_DIVISOR, restated:
+#: the default board's velocity filter corner is rate_hz / this (verify.board.table.DEFAULT_CUTOFF_DIVISOR, restated:
 #: synth does not import verify)
 ESTIMATOR_CUTOFF_DIVISOR = 20.0
 #: seeded configurations over the joint box at which the lightest inertia is sampled (ours)

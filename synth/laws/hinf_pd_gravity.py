@@ -293,7 +293,7 @@ def sampled_radius(Ms, kp, kv, period) -> float:
 
 #: caps of the defaults (ours; module docstring): the seed-level gamma, the output weight, the bandwidth (rad/s)
 GAMMA_SEED, RHO_CAP, BANDWIDTH_CAP = 3.2, 0.1, 80.0
-#: the default board's velocity filter corner is rate_hz / this (verify.board.DEFAULT_CUTOFF_DIVISOR, restated:
+#: the default board's velocity filter corner is rate_hz / this (verify.board.table.DEFAULT_CUTOFF_DIVISOR, restated:
 #: synth does not import verify)
 ESTIMATOR_CUTOFF_DIVISOR = 20.0
 

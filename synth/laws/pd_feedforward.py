@@ -251,7 +251,7 @@ def _diag_gain(name, value, n):
 #: cap of the default bandwidth (rad/s; ours: the seed 002 design's arm2_pdff value, the default before issue 22)
 BANDWIDTH_CAP = 30.0
 #: the default board's velocity estimator: a first-order filter with its corner at rate_hz / this
-#: (verify.board.DEFAULT_CUTOFF_DIVISOR, restated here: synth does not import verify)
+#: (verify.board.table.DEFAULT_CUTOFF_DIVISOR, restated here: synth does not import verify)
 ESTIMATOR_CUTOFF_DIVISOR = 20.0
 
 

@@ -88,7 +88,7 @@ OPTIONS = Schema(
 
 #: cap of the default omega (rad/s; ours: biped6_pid's value, the default before issue 22)
 OMEGA_CAP = 20.0
-#: the default board's velocity filter corner is rate_hz / this (verify.board.DEFAULT_CUTOFF_DIVISOR, restated:
+#: the default board's velocity filter corner is rate_hz / this (verify.board.table.DEFAULT_CUTOFF_DIVISOR, restated:
 #: synth does not import verify)
 ESTIMATOR_CUTOFF_DIVISOR = 20.0
 #: a joint's peak sag under a step of gravity torque g, before the integral takes it, is

@@ -157,7 +157,7 @@ def _eig_extreme(fM, fdM, starts, lo, hi, *, sign: float, start: float) -> float
 
 #: the branch and bound stops refining a bound once it is within this fraction
 #: of the best value seen at a point (ours: the 2-link closed forms are then
-#: matched to MODEL_REL_F64 = 1e-9 of verify.tolerances)
+#: matched to MODEL_REL_F64 = 1e-9 of verify.checks.tolerances)
 CERT_TIGHT_REL = 1e-10
 #: largest number of sub-boxes evaluated at once (memory: one array per graph node; ours)
 CERT_MAX_BOXES = 20000

@@ -20,7 +20,7 @@ from pathlib import Path
 import codegen
 
 from . import build, clang, run
-from ..pipeline import prepare
+from ..driver.pipeline import prepare
 
 
 def main(argv=None) -> int:

@@ -7,7 +7,7 @@ clock. Each control period k:
 
 1. the plant's joint angles q(k T) become potentiometer counts by the
    board calibration (``BoardSpec.counts``: the same quantization the host
-   :class:`verify.closed_loop.FirmwareController` uses) and are connected
+   :class:`verify.loops.controllers.FirmwareController` uses) and are connected
    to the AIN channels of the board's pin map;
 2. the image runs for one period of the instruction clock: the tick at
    k T enters the SysTick handler (the PWM writes the previous step's
@@ -45,7 +45,8 @@ import numpy as np
 from codegen.board import STATUS_DRIVERS_OFF, HostBoard
 from codegen.emulator import EmulatorError, Tm4c1294
 
-from .closed_loop import FirmwareController, Trajectory, simulate
+from ..loops.controllers import FirmwareController
+from ..loops.closed_loop import Trajectory, simulate
 
 __all__ = ["FIL_ANGLE_COUNTS", "FIL_TORQUE_COUNTS", "FirmwareLoopRun", "actuator_torque", "host_run",
            "run"]
@@ -71,12 +72,12 @@ class FirmwareLoopRun:
     ----------
     metrics : dict
         See :func:`run`.
-    trajectory : verify.closed_loop.Trajectory or None
+    trajectory : verify.loops.closed_loop.Trajectory or None
         The FIL run (u = torque decoded from the pins, status = the image's
         ``<p>_last_status`` after each period, y = the plant state: the
         image's estimate stays in the image); None when the image did not
         start its loop.
-    host : verify.closed_loop.Trajectory
+    host : verify.loops.closed_loop.Trajectory
         The host closed loop it was compared with.
     systick_log : list of (int, float, float)
         Per SysTick handler run: tick number, the cycle of the tick, the
@@ -122,7 +123,7 @@ def actuator_torque(emu: Tm4c1294, spec) -> tuple[np.ndarray, dict]:
 def host_run(art, spec, scenario, n_steps=None) -> Trajectory:
     """The host closed loop the FIL run is compared with.
 
-    :class:`verify.closed_loop.FirmwareController` on the host build's
+    :class:`verify.loops.controllers.FirmwareController` on the host build's
     ``<p>_fw_step`` (the same estimator, ADC quantization and one-sample
     delay), which applies the duty the PWM pins carry
     (:meth:`codegen.board.BoardSpec.pin_duty`): the I/O layer caps the high
@@ -151,7 +152,7 @@ def run(art, spec, scenario, *, n_steps: int | None = None, host: Trajectory | N
         board makes its own r(k)).
     n_steps : int, optional
         Control periods (default: the scenario's, or the host run's length).
-    host : verify.closed_loop.Trajectory, optional
+    host : verify.loops.closed_loop.Trajectory, optional
         The host closed loop to compare with; :func:`host_run` of ``art``
         when not given (a test compares a deliberately wrong image with the
         host run of the right one).
@@ -330,12 +331,12 @@ def gate(st, art, spec, *, window_s: float | None = SYNTH_WINDOW_S, measured: Tr
 
     Parameters
     ----------
-    st : verify.stages.Stages
+    st : verify.driver.stages.Stages
     art : codegen.Artifacts
     spec : codegen.board.BoardSpec
     window_s : float or None
         Seconds run (None: the scenario's whole duration).
-    measured : verify.closed_loop.Trajectory, optional
+    measured : verify.loops.closed_loop.Trajectory, optional
         The pipeline's measured loop (full duty reachable); its difference
         from the FIL run is reported (not gated).
 
@@ -344,7 +345,7 @@ def gate(st, art, spec, *, window_s: float | None = SYNTH_WINDOW_S, measured: Tr
     (dict or str, list of Check, FirmwareLoopRun or None)
         A "skipped" string and no check without a target build.
     """
-    from .scenarios import Check
+    from ..scenarios import Check
 
     if not art.target_elf:
         return "skipped: no target build", [], None
@@ -372,48 +373,3 @@ def gate(st, art, spec, *, window_s: float | None = SYNTH_WINDOW_S, measured: Tr
                + (f"step {share:.3g} % of the period (instruction clock)" if share is not None else "no step ran")
                + ("" if m["pass"] else "; FAILED: " + "; ".join(m["failures"])))
     return m, [Check("firmware_in_the_loop", bool(m["pass"]), figures)], res
-
-
-def main(argv=None) -> int:
-    """``make fil``: every robot design's image in the loop over its whole duration."""
-    import argparse
-    import sys
-    import tempfile
-    from pathlib import Path
-
-    import codegen
-
-    from . import stages
-
-    parser = argparse.ArgumentParser(prog="python -m verify.firmware_loop", description=main.__doc__)
-    parser.add_argument("designs", nargs="+", type=Path)
-    parser.add_argument("--duration", type=float, default=None, help="seconds (default: each design's own)")
-    args = parser.parse_args(argv)
-    failed = []
-    for path in args.designs:
-        st = stages.prepare(path)
-        spec, why = stages.board_of(st)
-        if spec is None:
-            print(f"== {path}: no board ({why})", flush=True)
-            continue
-        with tempfile.TemporaryDirectory() as tmp:
-            art = codegen.emit(st.law, tmp, prefix=st.cfg["codegen"]["prefix"],
-                               target=st.cfg["codegen"].get("target", True), board=spec)
-            spec = stages.board_timing(art, spec, st=st)[0]  # the latency the image writes its duty at
-            m, checks, _ = gate(st, art, spec, window_s=args.duration)
-        if isinstance(m, str):
-            print(f"== {path}: {m}", flush=True)
-            failed.append(str(path))
-            continue
-        print(f"== {path}: {'pass' if m['pass'] else 'FAIL'}: {checks[0].figures}; "
-              f"{m['emulation_us_per_step']:.0f} us of emulation per period ({m['emulation_s']:.1f} s)", flush=True)
-        if not m["pass"]:
-            failed.append(str(path))
-    if failed:
-        print(f"{len(failed)} design(s) failed firmware in the loop: {', '.join(failed)}", file=sys.stderr)
-        return 1
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

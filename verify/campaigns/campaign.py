@@ -5,7 +5,7 @@ every link's mass, centre-of-mass offset and inertia off the model by up to the
 ``[campaign]`` spreads (uniform, independent per link and kind), and the
 sensor noise of each ADC reading; the run is the measured loop of the design's
 board (12-bit ADC quantization, the velocity estimate, the board's output
-latency, the PWM pins; :func:`verify.compiled_loop.board_loop`)
+latency, the PWM pins; :func:`verify.loops.compiled_loop.board_loop`)
 with the scenario's disturbance, in C: the scaled plant's integrator
 (``RobotSimulator(scaled_links=True)``) and the host build's ``<p>_fw_step``
 in one compiled loop. A design without a board (the cart-table laws) runs
@@ -39,13 +39,9 @@ OUTSIDE_CERTIFICATE bit (a gated check).
 
 from __future__ import annotations
 
-import argparse
 import hashlib
-import json
 import math
 import os
-import shutil
-import sys
 import tempfile
 import time
 from dataclasses import dataclass, field
@@ -54,9 +50,8 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from . import progress
-from .campaign_table import (OPTIONS, failure_bound, failure_reasons, sample_size,  # noqa: F401 (re-exported)
-                             validate)
+from ..loops import progress
+from .campaign_table import OPTIONS, failure_bound, failure_reasons, sample_size, validate  # noqa: F401 (re-exported)
 
 #: the share of the run at its end over which "stable" reads the tracking error (ours)
 SETTLE_FRACTION = 0.1
@@ -143,7 +138,7 @@ def _local_library(job: CampaignJob, name: str) -> str:
 def _loops(job: CampaignJob):
     import ctypes
 
-    from . import compiled_loop
+    from ..loops import compiled_loop
 
     path = _local_library(job, "loops.so")
     if path not in _LOADED:
@@ -188,7 +183,7 @@ def simulate_plant(job: CampaignJob, factors, noise) -> dict:
 
 
 def _run_board(job, factors, noise):
-    from . import compiled_loop
+    from ..loops import compiled_loop
 
     return compiled_loop.board_loop(_loops(job), _board(job), x0=job.x0, n_steps=job.n_steps, period=job.period,
                                     factors=factors, noise=noise, monitor=bool(job.board["monitor"]),
@@ -203,7 +198,7 @@ def _host_controller(job: CampaignJob, digest: str):
 
 
 def _run_state(job, factors, noise):
-    from . import compiled_loop
+    from ..loops import compiled_loop
 
     b = job.board
     return compiled_loop.state_loop(_loops(job), _host_controller(job, b["digest"]), x0=job.x0, R=b["reference"],
@@ -214,7 +209,7 @@ def _run_state(job, factors, noise):
 class DelayedNoisyController:
     """A noisy reading and one sample of delay around a controller: ``inner`` reads x plus ``noise[k]``; its u
     is applied a sample later (zero over the first period). The state loop's Python model
-    (``verify.compiled_loop.state_loop(delayed=True)``) and the cart-table campaign's loop."""
+    (``verify.loops.compiled_loop.state_loop(delayed=True)``) and the cart-table campaign's loop."""
 
     def __init__(self, inner, noise=None):
         self.inner = inner
@@ -281,7 +276,7 @@ def _run_linear(job: CampaignJob, factors, noise) -> dict:
 def law_ran(status) -> np.ndarray:
     """Per sample: the law ran on inputs it accepted (drivers on, no sensor fault, finite inputs, z valid),
     so the monitor's margin there is the step's own."""
-    from .closed_loop import STATUS_DRIVERS_OFF, STATUS_NONFINITE_INPUT, STATUS_SENSOR_FAULT, STATUS_Z_INVALID
+    from ..loops.closed_loop import STATUS_DRIVERS_OFF, STATUS_NONFINITE_INPUT, STATUS_SENSOR_FAULT, STATUS_Z_INVALID
 
     skipped = STATUS_DRIVERS_OFF | STATUS_SENSOR_FAULT | STATUS_NONFINITE_INPUT | STATUS_Z_INVALID
     return (np.asarray(status, dtype=int) & skipped) == 0
@@ -289,7 +284,8 @@ def law_ran(status) -> np.ndarray:
 
 def run_figures(job: CampaignJob, index: int, run: dict) -> dict:
     """The figures of one run (what a worker sends back), from its arrays."""
-    from .closed_loop import STATUS_DRIVERS_OFF, STATUS_OUTSIDE_CERTIFICATE, STATUS_SATURATED, STATUS_SENSOR_FAULT
+    from ..loops.closed_loop import (STATUS_DRIVERS_OFF, STATUS_OUTSIDE_CERTIFICATE, STATUS_SATURATED,
+                                     STATUS_SENSOR_FAULT)
 
     n = job.n_steps
     rc = int(run["rc"])
@@ -347,8 +343,8 @@ def run_batch(job: CampaignJob, indices) -> list:
 
 
 def build_job(st, art, spec, opt: dict, *, short: bool) -> CampaignJob:
-    """The campaign job of a built design (``st``: verify.stages.Stages; ``art``: its codegen.Artifacts)."""
-    from .plant_sim import RobotSimulator
+    """The campaign job of a built design (``st``: verify.driver.stages.Stages; ``art``: its codegen.Artifacts)."""
+    from ..loops.plant_sim import RobotSimulator
 
     sc, law = st.scenario, st.law
     period = sc.simulator.period
@@ -369,7 +365,7 @@ def build_job(st, art, spec, opt: dict, *, short: bool) -> CampaignJob:
             raise ValueError(f"{st.name}: a board design's campaign needs a robot simulator")
         # the drawn plants see the torque when the board writes it (BoardSpec.switch_at)
         scaled = sim.with_scaled_links(disturbance=opt["disturbance"]).with_switch_at(spec.switch_at)
-        from . import compiled_loop
+        from ..loops import compiled_loop
 
         loops = Path(compiled_loop.library_path(scaled)).read_bytes()
         plant = st.plant
@@ -556,7 +552,7 @@ def stage(st, art, spec, *, short: bool, client=None, runs: int | None = None) -
 
     Parameters
     ----------
-    st : verify.stages.Stages
+    st : verify.driver.stages.Stages
     art : codegen.Artifacts
         The design's build (its host library runs in every run).
     spec : codegen.board.BoardSpec or None
@@ -574,7 +570,7 @@ def stage(st, art, spec, *, short: bool, client=None, runs: int | None = None) -
     OUTSIDE_CERTIFICATE bit is set exactly where the C monitor is negative, and on the worst run the C
     margins agree with the numpy certificate).
     """
-    from .scenarios import Check
+    from ..scenarios import Check
 
     table = st.cfg.get("campaign")
     if table is None:
@@ -626,8 +622,10 @@ def _replay_robot(st, art, spec, job: CampaignJob, opt: dict, index: int, report
 
     from codegen.board import HostBoard
 
-    from . import tolerances
-    from .closed_loop import CERTIFICATE_REL_F32, FirmwareController, simulate
+    from ..checks import tolerances
+    from ..checks.per_step import CERTIFICATE_REL_F32
+    from ..loops.controllers import FirmwareController
+    from ..loops.closed_loop import simulate
 
     run_c = drawn_run(job, index)
     again = run_figures(job, index, run_c)
@@ -686,152 +684,3 @@ def _same(a: dict, b: dict) -> bool:
         elif x != y:
             return False
     return True
-
-
-# --------------------------------------------------------------------------------------------------------
-# make campaign: every design's full campaign
-
-
-def _install_dir(tmp: Path, final: Path) -> None:
-    old = final.with_name(f".{final.name}.old.{os.getpid()}")
-    if final.exists():
-        final.rename(old)
-    tmp.rename(final)
-    shutil.rmtree(old, ignore_errors=True)
-
-
-def full_campaign(design_path, out_root, *, client, runs: int | None = None, with_plots: bool = True,
-                  command: str = "python -m verify.campaign") -> Path:
-    """Build a design's law and host library, run its full campaign, install ``out_root/<name>/``.
-
-    The folder holds ``metrics.json`` (``{"design", "campaign", "checks"}``), ``campaign_runs.json``
-    (every run's figures), ``report.md`` and the plots; it replaces the previous one only when the
-    campaign's checks passed (:class:`verify.stages.VerificationFailed` otherwise).
-    """
-    import codegen
-
-    from .stages import VerificationFailed, _json_safe, board_of, board_timing, prepare
-    from .report import campaign_lines, checks_lines, plot_campaign, scope_lines, verification_scope
-
-    st = prepare(design_path)
-    if "campaign" not in st.cfg:
-        raise ValueError(f"{design_path}: no [campaign] table")
-    spec, _ = board_of(st)
-    out_root = Path(out_root)
-    out_root.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{st.name}.{os.getpid()}.", dir=out_root))
-    try:
-        # the image is built for its cycle count: the drawn plants see the torque at the board's latency
-        art = codegen.emit(st.law, tmp / "code", prefix=st.cfg["codegen"]["prefix"], target=spec is not None,
-                           board=spec)
-        if spec is not None:
-            spec = board_timing(art, spec, st=st)[0]
-        out = stage(st, art, spec, short=False, client=client, runs=runs)
-        failed = [c for c in out.checks if not c.passed]
-        scope = verification_scope(command=command, run_s=None, design_run_s=None, campaign=out.metrics,
-                                   full_campaign_run_s=st.cfg["campaign"].get("duration") or st.scenario.duration)
-        metrics = _json_safe({"design": st.name, "campaign": out.metrics, "scope": scope,
-                              "checks": [c.as_dict() for c in out.checks]})
-        if failed:
-            raise VerificationFailed(st.name, failed)
-        plots = []
-        if with_plots:
-            nominal = None
-            if spec is not None:  # the model's plant in the measured loop over a run's length, beside the worst
-                from dataclasses import replace
-
-                from codegen.board import HostBoard
-
-                from .closed_loop import FirmwareController, simulate
-
-                law = st.law
-                hb = HostBoard(art.host_lib, art.prefix, spec, nx=law.nx, nr=law.nr, nz=law.nz)
-                sc = replace(st.scenario, duration=out.metrics["duration_s"])
-                nominal = simulate(sc, FirmwareController(hb))
-            plots = plot_campaign(out.results, out.worst, nominal, tmp, output_names=st.scenario.output_names,
-                                  title=st.name, stable_error=out.metrics.get("stable_error"))
-        (tmp / "metrics.json").write_text(json.dumps(metrics, indent=2, sort_keys=True) + "\n")
-        (tmp / "campaign_runs.json").write_text(json.dumps(_json_safe(out.results), indent=1) + "\n")
-        lines = [f"# {st.name}: full robustness campaign", "", f"{st.cfg.get('title', st.name)}.", ""]
-        lines += scope_lines(metrics["scope"])
-        lines += checks_lines(metrics["checks"]) + campaign_lines(metrics["campaign"])
-        lines += ["## Plots", ""] + [f"![{p}]({p})" for p in plots] + [""]
-        (tmp / "report.md").write_text("\n".join(lines), encoding="utf-8")
-        shutil.rmtree(tmp / "code")  # the campaign's own build of the design: the design's build is make synth's
-        _install_dir(tmp, out_root / st.name)
-        return out_root / st.name
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-
-
-def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m verify.campaign",
-                                     description="Every design's full robustness campaign on Dask (make campaign).")
-    parser.add_argument("designs", nargs="+", type=Path, help="design TOML files")
-    parser.add_argument("--out", type=Path, default=Path("build") / "campaigns",
-                        help="output root (default: build/campaigns)")
-    parser.add_argument("--scheduler", default=None,
-                        help="address of a running Dask scheduler (tcp://host:8786); default: the design file's "
-                             "[campaign] scheduler, else a local cluster on this machine's cores")
-    parser.add_argument("--workers", type=int, default=None, help="workers of the local cluster (default: the cores)")
-    parser.add_argument("--runs", type=int, default=None, help="runs per design (default: the [campaign] table's)")
-    parser.add_argument("--no-plots", dest="plots", action="store_false", help="draw no plots")
-    args = parser.parse_args(argv)
-    if args.workers is not None and args.workers < 1:
-        parser.error("--workers must be at least 1")
-    if args.runs is not None and args.runs < 1:
-        parser.error("--runs must be at least 1")
-    if args.scheduler is not None and "://" not in args.scheduler:
-        parser.error(f"--scheduler must be a Dask scheduler address such as tcp://host:8786, got {args.scheduler!r}")
-    import shlex
-
-    from distributed import Client
-
-    from . import design_file
-
-    command = "python -m verify.campaign " + shlex.join(map(str, sys.argv[1:] if argv is None else argv))
-
-    clients: dict = {}
-
-    def client_for(design: Path):
-        address = args.scheduler or design_file.read(design).get("campaign", {}).get("scheduler")
-        key = address or "local"
-        if key not in clients:
-            clients[key] = Client(address) if address else local_client(workers=args.workers)
-        return clients[key]
-
-    failures = []
-    try:
-        for d in args.designs:
-            if "campaign" not in design_file.read(d):
-                print(f"== {d}: no [campaign] table, skipped", flush=True)
-                continue
-            t0 = time.perf_counter()
-            try:
-                out = full_campaign(d, args.out, client=client_for(d), runs=args.runs, with_plots=args.plots,
-                                    command=command)
-            except Exception as exc:  # report every design, then fail
-                failures.append(str(d))
-                print(f"== {d}\nFAILED {d}: {type(exc).__name__}: {exc}", file=sys.stderr, flush=True)
-                continue
-            m = json.loads((out / "metrics.json").read_text())["campaign"]
-            print(f"== {d}\n   -> {out}/report.md in {time.perf_counter() - t0:.1f} s: {m['statement']}; "
-                  f"{m['runs_per_second_per_core']:.3g} runs/s per core", flush=True)
-    finally:
-        for key, c in clients.items():
-            if key == "local":
-                close_client(c)
-            else:
-                c.close()
-    if failures:
-        print(f"{len(failures)} design(s) failed: {', '.join(failures)}", file=sys.stderr)
-        return 1
-    return 0
-
-
-if __name__ == "__main__":
-    # run as verify.campaign, not __main__: the tasks sent to the workers name their function by module
-    from verify.campaign import main as _main
-
-    sys.exit(_main())

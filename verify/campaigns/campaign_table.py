@@ -1,7 +1,7 @@
 """The ``[campaign]`` table of a design file: its schema, its validation, the sample size of its statement and why a run fails it.
 
-Apart from :mod:`verify.campaign` (which runs campaigns) so that preparing a
-design (:mod:`verify.stages`) can refuse a bad table before any code is
+Apart from :mod:`verify.campaigns.campaign` (which runs campaigns) so that preparing a
+design (:mod:`verify.driver.stages`) can refuse a bad table before any code is
 generated without importing the campaign machinery, which imports the stages.
 """
 

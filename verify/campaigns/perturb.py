@@ -6,11 +6,11 @@ differs (:mod:`plants.perturbation`): Clarabel stopping earlier or later
 inside its tolerance (tolerances x100 and /100), BLAS kernels rounding the
 inputs of every reduction differently (every floating-point input of the
 design file and the robot model moved by up to
-:data:`verify.tolerances.PERTURB_INPUT_ULPS` ulps), and BLAS on one thread
+:data:`verify.checks.tolerances.PERTURB_INPUT_ULPS` ulps), and BLAS on one thread
 or several (``OPENBLAS_NUM_THREADS``, set before NumPy loads: each member
 runs the pipeline in a process of its own).
 
-``python -m verify.perturb designs/*.toml`` builds every design under every
+``python -m verify.campaigns.perturb designs/*.toml`` builds every design under every
 member with the golden checks on: every gate and every golden figure must
 pass, or the command fails (``make perturb``: full length; the end-to-end
 test ``tests/test_perturbation.py`` runs the same on the short window).
@@ -32,7 +32,7 @@ from pathlib import Path
 
 from plants.perturbation import ENV, Perturbation
 
-from . import golden, tolerances
+from ..checks import golden, tolerances
 
 #: the members: name -> (what it stands for, environment of its build process)
 PERTURBATIONS = {
@@ -56,7 +56,7 @@ def environment(member: str) -> dict:
 
 def run_member(member: str, designs, out: Path, *, duration=None, check_golden=True, jobs=1):
     """Build ``designs`` under one member into ``out``; return (exit code, combined output)."""
-    cmd = [sys.executable, "-m", "verify.pipeline", "--jobs", str(jobs), "--out", str(out), "--no-plots"]
+    cmd = [sys.executable, "-m", "verify.driver.pipeline", "--jobs", str(jobs), "--out", str(out), "--no-plots"]
     if duration is not None:
         cmd += ["--duration", str(duration)]
     if not check_golden:
@@ -162,7 +162,7 @@ def _fmt(v) -> str:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m verify.perturb", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m verify.campaigns.perturb", description=__doc__.splitlines()[0])
     parser.add_argument("designs", nargs="+", type=Path, help="design TOML files")
     parser.add_argument("--duration", type=float, default=None,
                         help=f"the run length (default: each design's own; {golden.SHORT_DURATION} = the "

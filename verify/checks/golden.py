@@ -7,22 +7,22 @@ dotted path (``"tracking.numpy.rms_error"``). Each figure is an entry
 
     {"value": ..., "class": "...", "spread": ..., "tol": ...}
 
-``class`` names how its tolerance is derived (:data:`verify.tolerances.GOLDEN_CLASSES`
+``class`` names how its tolerance is derived (:data:`verify.checks.tolerances.GOLDEN_CLASSES`
 holds the derivation of each): the figure may move by at most ``tol``
 (absolute; per element for a list), which is the larger of the class's own
 floor (ulps of a double or float32 computation, the solver's accuracy) and
-:data:`verify.tolerances.SPREAD_FACTOR` times ``spread``, the largest
+:data:`verify.checks.tolerances.SPREAD_FACTOR` times ``spread``, the largest
 deviation of the figure measured when the design was built under the
-perturbations that stand for another machine (:mod:`verify.perturb`:
+perturbations that stand for another machine (:mod:`verify.campaigns.perturb`:
 solver tolerances x100 and /100, every input moved by a few ulps, BLAS on
 one thread and on several). A figure that those perturbations move by more
-than :data:`verify.tolerances.UNDETERMINED_REL` is not determined by the
+than :data:`verify.checks.tolerances.UNDETERMINED_REL` is not determined by the
 mathematics (one feasible point among many) and is not pinned; an
 ``"at_least"`` figure (a certified margin) is pinned from below instead.
 
 A build compares its figures with the file (check ``golden``: a drift fails
 the build like any other check). ``make golden`` rewrites the values from
-fresh builds and then measures the spreads (``python -m verify.perturb
+fresh builds and then measures the spreads (``python -m verify.campaigns.perturb
 --record``); the diff is reviewed like code.
 """
 
@@ -65,7 +65,7 @@ def lookup(metrics: dict, dotted: str):
 
 
 def classify(dotted: str, value) -> str:
-    """The class of a figure (its tolerance's derivation, :data:`verify.tolerances.GOLDEN_CLASSES`)."""
+    """The class of a figure (its tolerance's derivation, :data:`verify.checks.tolerances.GOLDEN_CLASSES`)."""
     leaf = dotted.rsplit(".", 1)[-1]
     if isinstance(value, (bool, str)) or value is None:
         return "exact"
@@ -224,7 +224,7 @@ def record_spreads(design_path, sec: str, runs: list) -> dict:
     """Write the spreads measured over ``runs`` (metrics of perturbed builds) into a section.
 
     Returns ``{"kept": [...], "dropped": {key: why}}``: a figure that the
-    perturbations change beyond :data:`verify.tolerances.UNDETERMINED_REL`
+    perturbations change beyond :data:`verify.checks.tolerances.UNDETERMINED_REL`
     of its value (or flip, for an exact one) is dropped from the file.
     """
     gp = golden_path(design_path)

@@ -1,7 +1,7 @@
 """Margins of the loop as it runs on the board: disk margins per joint and multi-loop, and delay margins.
 
 The loop that runs on the board (``codegen/templates/board.c.j2``,
-:class:`verify.closed_loop.FirmwareController`) is linearized around
+:class:`verify.loops.controllers.FirmwareController`) is linearized around
 representative points of its reference r(t) and analysed as a discrete-time
 system at the law's period T:
 
@@ -784,13 +784,13 @@ def _worst(recs, times):
 
 def design_margins(st, spec, *, latency_s: float | None = None, estimator: VelocityEstimator | None = None,
                    times=None, z=None) -> dict:
-    """:func:`loop_margins` of a prepared design (``verify.pipeline.prepare``) on its board.
+    """:func:`loop_margins` of a prepared design (``verify.driver.pipeline.prepare``) on its board.
 
     Parameters
     ----------
-    st : verify.pipeline.Stages
+    st : verify.driver.pipeline.Stages
     spec : codegen.board.BoardSpec
-        ``verify.pipeline.board_of(st)[0]``.
+        ``verify.driver.pipeline.board_of(st)[0]``.
     latency_s : float, optional
         Default: one period (the board today writes the duty at the next tick).
     estimator : VelocityEstimator, optional

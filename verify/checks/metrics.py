@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .closed_loop import STATUS_FAULT, STATUS_NONFINITE_INPUT, STATUS_SATURATED, Trajectory
+from ..loops.closed_loop import STATUS_FAULT, STATUS_NONFINITE_INPUT, STATUS_SATURATED, Trajectory
 
 
 def tracking_metrics(traj: Trajectory, output_names=()) -> dict:
@@ -147,7 +147,7 @@ def joint_limit_figures(traj: Trajectory, plant) -> dict:
 
     Parameters
     ----------
-    traj : verify.closed_loop.Trajectory
+    traj : verify.loops.closed_loop.Trajectory
         A run of a robot law (plant state ``x = [q, v]``; every state,
         including the one after the last sample, is checked).
     plant : plants.RigidBodyPlant

@@ -21,7 +21,7 @@ before the robot moves:
   latency the loop was verified with;
 * **short campaign** -- every one of its runs (drawn plants, sensor noise)
   stable and within the limits;
-* **loop margins** -- when they are computed (:mod:`verify.loop_margins`).
+* **loop margins** -- when they are computed (:mod:`verify.checks.loop_margins`).
 
 ``[board] measured_loop = "gate"`` (the default) fails the build when a
 gate fails; ``"report"`` builds the host C and the report and ships no
@@ -89,7 +89,7 @@ def board_resolution(spec, ideal, v_err) -> dict:
     Parameters
     ----------
     spec : codegen.board.BoardSpec
-    ideal : verify.closed_loop.Trajectory
+    ideal : verify.loops.closed_loop.Trajectory
         The ideal-state run of the generated C (its u per joint).
     v_err : numpy.ndarray (samples, joints)
         The measured loop's velocity-estimate error.
@@ -193,7 +193,7 @@ def assess(*, measured: dict, fil, campaign: dict, margins: dict | None = None, 
     margins : dict, optional
         The loop margins and their gate (``{"pass": bool, "text": str, ...}``).
     latency : dict, optional
-        :func:`verify.board.output_latency`.
+        :func:`verify.board.table.output_latency`.
 
     Returns
     -------

@@ -1,6 +1,6 @@
 """A per-sample bound on the rounding error of the generated float32 step (issue 19 item 5).
 
-The per-step check (:func:`verify.closed_loop.per_step_comparison`) feeds
+The per-step check (:func:`verify.checks.per_step.per_step_comparison`) feeds
 identical (x, r, z) to the generated C step and to the law's independent
 double-precision numpy step. They may differ by what the two roundings
 allow and no more; :func:`step_error_bound` says how much that is at each
@@ -35,7 +35,7 @@ float32 value the C computes. With ``M = |v| + d >= |exact|``:
   ``L_b = |v_b| - d_b`` (inf where ``L_b <= e_b``: the denominator may be 0);
   each then rounds: ``e = p + u (M + p) + eta`` (``|fl(t) - t| <= u |t|``,
   Higham Thm 2.2, and ``|t| <= M + p``; ``eta`` for results below the normal
-  range, :data:`~verify.tolerances.UNDERFLOW_ABS_F32`);
+  range, :data:`~verify.checks.tolerances.UNDERFLOW_ABS_F32`);
 - negation, ``fabsf``: ``e = e_a`` (exact);
 - ``sqrtf`` (correctly rounded): ``p = min(sqrt(e_a), e_a / (sqrt(lo) +
   sqrt(lo - e_a)))`` with ``lo = v_a - d_a`` (the mean value theorem on the
@@ -47,9 +47,9 @@ float32 value the C computes. With ``M = |v| + d >= |exact|``:
   the helper's own bound in ulp (:data:`codegen.fastmath.CBRT_MAX_ULP`,
   ``RCBRT_MAX_ULP``, ``POW_MAX_ULP_BASE + POW_MAX_ULP_PER_C |c|``, measured
   against the exact power of the float32 argument) times ``2^-23 (M + p)``
-  (:data:`~verify.tolerances.ULP_REL_F32`);
+  (:data:`~verify.checks.tolerances.ULP_REL_F32`);
 - sin, cos: ``min(e_a, 2) + SINCOS_ABS_F32`` (sin and cos are 1-Lipschitz and
-  within [-1, 1]; :data:`~verify.tolerances.SINCOS_ABS_F32` is our sincos's
+  within [-1, 1]; :data:`~verify.checks.tolerances.SINCOS_ABS_F32` is our sincos's
   measured absolute error on its domain, ``|x| <= SINCOS_DOMAIN``; beyond it
   no bound is claimed: inf);
 - min, max: ``max(e_a, e_b)`` (both are 1-Lipschitz in the max norm, so a
@@ -75,8 +75,8 @@ paper's equations), whose own operation order we do not walk. Its error
 against u_exact is stood in for by the same running analysis in double on
 the same graph, d above: ``u = 2^-53`` with ``|fl(t) - t| <= u |fl(t)|``
 (Higham (2.5)) on the double value v we computed, double libm sin/cos/cbrt/
-pow within :data:`~verify.tolerances.LIBM_ULP_F64` ulp, folded constants
-within :data:`~verify.tolerances.CONST_FOLD_ROUNDINGS_F64` double roundings
+pow within :data:`~verify.checks.tolerances.LIBM_ULP_F64` ulp, folded constants
+within :data:`~verify.checks.tolerances.CONST_FOLD_ROUNDINGS_F64` double roundings
 of the law's constants. It is ~1e-9 of the float32 part: a stand-in, not a
 proof about the numpy code.
 
@@ -289,7 +289,7 @@ def _eval(g, i, nodes, inputs):
         (x,) = a
         fd, fe = _truth_flip(x)
         return _Node(np.sign(x.v), 2.0 * fd, 2.0 * fe)
-    raise ValueError(f"verify.step_bound: no error model for the printed node {op!r}"
+    raise ValueError(f"verify.checks.step_bound: no error model for the printed node {op!r}"
                      + (f" ({value})" if op == "call" else "") + ": the per-step bound cannot be formed")
 
 

@@ -13,7 +13,7 @@ EPS_F32 = float(np.finfo(np.float32).eps)
 MODEL_REL_F64 = 1e-9
 
 #: The per-step check of the generated float32 C step against the double
-#: numpy step has no fixed tolerance: verify.step_bound derives a bound for
+#: numpy step has no fixed tolerance: verify.checks.step_bound derives a bound for
 #: every sample and output from the step's own expression graph (a running
 #: error analysis, Higham 2002, section 3.3). Its constants:
 #:
@@ -79,10 +79,10 @@ PIL_MAX_EPS_OF_SCALE = 8.0
 #: double precision unit roundoff (2^-53)
 EPS_F64_UNIT = float(np.finfo(np.float64).eps) / 2.0
 
-#: Golden figures (verify/golden.py): each figure's class says how its tolerance is derived. A
+#: Golden figures (verify/checks/golden.py): each figure's class says how its tolerance is derived. A
 #: figure may move by max(floor_rel * |value| + GOLDEN_ABS, SPREAD_FACTOR * spread), where spread is
 #: its largest deviation measured under the perturbations that stand for another machine
-#: (verify.perturb: Clarabel's tolerances x100 and /100, every input moved by up to
+#: (verify.campaigns.perturb: Clarabel's tolerances x100 and /100, every input moved by up to
 #: PERTURB_INPUT_ULPS ulps, BLAS on 1 and on several threads). The floors:
 GOLDEN_CLASSES = {
     # bools, strings (a paper's claim answered, a reading chosen): equal or it drifted
@@ -113,7 +113,7 @@ GOLDEN_CLASSES = {
     "at_least": {"floor_rel": 0.0, "why": "a certified margin: at least a stated fraction of its measured value"},
 }
 
-#: the tolerance is this many times the measured spread: the ensemble has 5 members (verify.perturb)
+#: the tolerance is this many times the measured spread: the ensemble has 5 members (verify.campaigns.perturb)
 #: and a machine outside it may land beyond the largest; the solver perturbation is 100x its stated
 #: accuracy, so for a solver output that responds linearly this already over-covers by 100, and 4
 #: covers a response that is up to 4x larger than the ensemble showed for the ulp and BLAS members
@@ -129,7 +129,7 @@ AT_LEAST_FRACTION = 0.5
 #: absolute floor of every golden tolerance, for figures that are (near) zero (a 0 % overshoot)
 GOLDEN_ABS = 1e-12
 
-#: the perturbation test moves every floating-point input by up to this many ulps (verify.perturb):
+#: the perturbation test moves every floating-point input by up to this many ulps (verify.campaigns.perturb):
 #: another machine's BLAS kernels differ from ours in the last one or two bits of each reduction
 PERTURB_INPUT_ULPS = 4
 
@@ -160,7 +160,7 @@ STATE_ABS_F32 = 1e-6
 #: arithmetic; 4 eps covers a 1-ulp libm difference feeding one update.
 PIL_STATE_REL_F32 = 4 * EPS_F32
 
-#: the compiled closed loop (verify.compiled_loop) vs the Python loop, same
+#: the compiled closed loop (verify.loops.compiled_loop) vs the Python loop, same
 #: controller and plant: the same operations in the same order (the CasADi
 #: virtual machine and the gcc -O2 build of its generated C, both IEEE
 #: double without contraction on x86-64), so the runs are bit-identical

@@ -9,8 +9,8 @@ A design file (``designs/<name>.toml``) declares one experiment::
     [law]        family = "...", rate_hz = 1000.0;      [law.options]
     [scenario]   kind = "...", ...                      # verify.scenarios.SCENARIOS
     [codegen]    prefix = "...", target = true
-    [board]      sensors, drivers, estimator, pins (verify.board)        # optional: the rig
-    [campaign]   runs, spreads, noise, seed (verify.campaign)             # optional: drawn plants
+    [board]      sensors, drivers, estimator, pins (verify.board.table)        # optional: the rig
+    [campaign]   runs, spreads, noise, seed (verify.campaigns.campaign)             # optional: drawn plants
     [[variants]] name = "...", paper = {...}, law.options = {...}   # rows of a paper's table
     [variant_grid] name = "...", "law.options.n_preview" = [1, 10]  # optional grid over the rows
 
@@ -172,8 +172,8 @@ def validate(cfg: dict, path) -> dict:
     _need_str(scen, "kind", _where(path, "scenario"))
     if "reference" in cfg:
         _need_str(_need_table(cfg, "reference", path), "kind", _where(path, "reference"))
-    _need_table(cfg, "board", path, required=False)  # its keys: verify.board.BOARD_OPTIONS
-    _need_table(cfg, "campaign", path, required=False)  # its keys: verify.campaign.OPTIONS
+    _need_table(cfg, "board", path, required=False)  # its keys: verify.board.table.BOARD_OPTIONS
+    _need_table(cfg, "campaign", path, required=False)  # its keys: verify.campaigns.campaign.OPTIONS
     cg = _need_table(cfg, "codegen", path)
     _check_keys(cg, "codegen", path)
     prefix = _need_str(cg, "prefix", _where(path, "codegen"))

@@ -1,4 +1,4 @@
-"""Build designs end to end: ``synth-build designs/*.toml`` (or ``python -m verify.pipeline``).
+"""Build designs end to end: ``synth-build designs/*.toml`` (or ``python -m verify.driver.pipeline``).
 
 For each design file: plant -> reference r(t) -> design -> law -> generated
 C (host library and target firmware; for a robot design also the board
@@ -7,7 +7,7 @@ implementation and with the host C in the loop (the ideal-state loop) ->
 the measured loop (the host build's ``<p>_fw_step`` from ADC counts, with
 the velocity estimate, r(k) made on the board and the board's output
 latency: the loop that runs on the board; board readiness decides whether
-its image ships, verify.readiness) -> the compared design
+its image ships, verify.checks.readiness) -> the compared design
 and the variants the file declares -> checks -> metrics.json, plots,
 report.md in ``build/<name>/``.
 
@@ -46,16 +46,21 @@ from synth import contract
 from synth.errors import ContractError
 from synth.options import OptionError
 
-from . import (board as board_mod, campaign as campaign_mod, design_file, divergence, firmware_loop, golden, plant_sim,
-               progress, readiness, tolerances)
-from .closed_loop import (STATUS_OUTSIDE_CERTIFICATE, FirmwareController, NumpyController, certificate_comparison,
-                          host_certificate, host_step_from_state, per_step_comparison, processor_in_the_loop, simulate)
-from .numpy_runs import load_numpy_run, numpy_run_key, process_alive, store_numpy_run
-from .metrics import trajectory_agreement, tracking_metrics
-from .report import plot_campaign, plot_firmware_loop, plot_measured_loop, plot_tracking, write_report
-from .scenarios import Check, Compared, scenario_module
-from .stages import (MAX_RUN_SAMPLES, Stages, VerificationFailed, _json_safe, board_margins, board_of,  # noqa: F401
-                     board_timing, firmware_budget, prepare, prepare_config)
+from ..board import table as board_mod, firmware_loop
+from ..campaigns import campaign as campaign_mod
+from . import design_file
+from ..loops import divergence, plant_sim, progress
+from ..checks import golden, readiness, tolerances
+from ..loops.closed_loop import STATUS_OUTSIDE_CERTIFICATE, simulate
+from ..loops.controllers import FirmwareController, NumpyController
+from ..checks.per_step import (certificate_comparison, host_certificate, host_step_from_state, per_step_comparison,
+                               processor_in_the_loop)
+from ..loops.numpy_runs import load_numpy_run, numpy_run_key, process_alive, store_numpy_run
+from ..checks.metrics import trajectory_agreement, tracking_metrics
+from ..reporting.report import plot_campaign, plot_firmware_loop, plot_measured_loop, plot_tracking, write_report
+from ..scenarios import Check, Compared, scenario_module
+from .stages import (MAX_RUN_SAMPLES, Stages, VerificationFailed, _json_safe, board_margins, board_of, board_timing,  # noqa: F401
+                     firmware_budget, prepare, prepare_config)
 
 
 #: two designs' periods are one rate when they agree to round-off of 1 / rate_hz
@@ -71,8 +76,8 @@ def _fault_point(name: str) -> None:
         os.kill(os.getpid(), signal.SIGKILL)
 
 
-#: what a stage's numbers can raise: numpy's linear algebra, overflow, a diverged loop (verify.divergence),
-#: a step that raised inside a loop (verify.closed_loop.StepRaised); each becomes a BuildFailed
+#: what a stage's numbers can raise: numpy's linear algebra, overflow, a diverged loop (verify.loops.divergence),
+#: a step that raised inside a loop (verify.loops.closed_loop.StepRaised); each becomes a BuildFailed
 NUMERIC_ERRORS = (np.linalg.LinAlgError, ArithmeticError)
 
 
@@ -116,7 +121,7 @@ def compared_run(st: Stages, *, duration: float | None = None, run_cache: Path |
     A list of names gives the first as the Compared and the rest, each built
     and run the same way, as its ``others``. With ``run_cache``, a run the
     compared design's own build kept there under the same key
-    (:func:`verify.numpy_runs.numpy_run_key`: code, design file, integrator,
+    (:func:`verify.loops.numpy_runs.numpy_run_key`: code, design file, integrator,
     x0, r(k)) is read instead of computed again.
     """
     names = st.cfg.get("compare_with")
@@ -186,7 +191,7 @@ def _codegen_checks(per_step: dict, pil) -> list:
                     f"generated C vs numpy step from identical (x, r, z) over {per_step['samples']} samples: "
                     f"max |du| = {per_step['max_rel_u']:.3g} of the input scale {per_step['u_scale']:.4g}; "
                     f"worst |du| / float32 bound = {b['max_ratio']:.3g}{where}{unbounded} "
-                    f"(verify.step_bound; must be <= 1)")]
+                    f"(verify.checks.step_bound; must be <= 1)")]
     if not isinstance(pil, dict):
         checks.append(Check.not_applicable("pil", "no target build (the ELF was not built: see Generated code)"))
     else:
@@ -202,7 +207,7 @@ def certificate_gate(law, controller, traj_c) -> tuple[dict, list]:
 
     With a certificate: the C monitor vs its numpy twin at every sample and the
     OUTSIDE_CERTIFICATE bits vs the numpy margin's sign
-    (:func:`verify.closed_loop.certificate_comparison`). Without: the bit is
+    (:func:`verify.checks.per_step.certificate_comparison`). Without: the bit is
     never set in the run.
     """
     if law.certificate is None:
@@ -257,7 +262,7 @@ def measured_loop(st: Stages, art, spec, traj_c) -> tuple:
     the experiment's), and in the metrics ``measured_loop: safe_state`` (the
     nominal run never puts the drivers off) and the experiment's own checks
     on the measured run (``measured_loop: joint_range`` ...): those are board
-    readiness (:mod:`verify.readiness`), which gates the build unless the
+    readiness (:mod:`verify.checks.readiness`), which gates the build unless the
     design file says ``[board] measured_loop = "report"``.
     """
     sc, law = st.scenario, st.law
@@ -315,13 +320,13 @@ def measured_loop(st: Stages, art, spec, traj_c) -> tuple:
         "scenario": scen,  # the experiment's figures of the measured run (those its checks read)
         "checks": [c.as_dict() for c in checks + own],
     }
-    # the loop's own checks are board readiness (verify.readiness), which decides whether they gate
+    # the loop's own checks are board readiness (verify.checks.readiness), which decides whether they gate
     return metrics, checks, traj
 
 
 def build_scope(st: Stages, campaign: dict, command: str) -> dict:
     """metrics ``scope``: this build's run and campaign against the design's own and the statement's N."""
-    from .report import verification_scope
+    from ..reporting.report import verification_scope
 
     table = st.cfg.get("campaign") or {}
     return verification_scope(command=command, run_s=st.scenario.duration, design_run_s=st.own_duration,
@@ -331,11 +336,11 @@ def build_scope(st: Stages, campaign: dict, command: str) -> dict:
 def _call_text(design_path, out_root, duration) -> str:
     """A direct call of :func:`build`, as its report names it."""
     args = [repr(str(design_path)), repr(str(out_root))] + ([f"duration={duration:g}"] if duration is not None else [])
-    return f"verify.pipeline.build({', '.join(args)})"
+    return f"verify.driver.pipeline.build({', '.join(args)})"
 
 
 def _golden_not_checked(design_path: Path, duration) -> str:
-    """Why :func:`verify.golden.compare` had nothing to compare (the "golden" check does not apply)."""
+    """Why :func:`verify.checks.golden.compare` had nothing to compare (the "golden" check does not apply)."""
     sec = golden.section(duration)
     if sec is None:
         return (f"no golden figures for a {duration:g} s run (designs/golden/ pins the design's own run length "
@@ -383,7 +388,7 @@ def build(design_path, out_root="build", *, duration: float | None = None, updat
         recorder's builds, whose figures are what it measures).
     command : str, optional
         The command that asked for this build, named at the top of its
-        report (default: this call, ``verify.pipeline.build(...)``).
+        report (default: this call, ``verify.driver.pipeline.build(...)``).
 
     Raises
     ------
@@ -430,7 +435,7 @@ def _build(design_path, out_root, stage: list, *, duration, update_golden, with_
         divergence.check_run(traj_c, st.plant, "generated C", law.z_names)
         stage[0] = "per-step comparison (C step vs numpy step)"
         per_step = per_step_comparison(law, traj_c, host_step_from_state(HostController(art)))
-        per_step.pop("u_err")    # judged at every sample against its own bound (verify.step_bound)
+        per_step.pop("u_err")    # judged at every sample against its own bound (verify.checks.step_bound)
         runs = {"numpy": traj_np, "generated_c": traj_c}
         pil = None
         stage[0] = "processor in the loop"
@@ -464,14 +469,14 @@ def _build(design_path, out_root, stage: list, *, duration, update_golden, with_
             measured, traj_m = {"applies": False, "reason": no_board}, None
             checks.append(Check.not_applicable("measured_loop", f"no board layer: {no_board}"))
         checks += budget_checks
-        # firmware in the loop: the whole image against the plant (verify.firmware_loop)
+        # firmware in the loop: the whole image against the plant (verify.board.firmware_loop)
         stage[0] = "firmware in the loop"
         fil, fil_checks, fil_run = (firmware_loop.gate(st, art, spec, measured=traj_m) if spec is not None
                                     else ({"applies": False, "reason": no_board},
                                           [Check.not_applicable("firmware_in_the_loop", f"no board layer: {no_board}")],
                                           None))
         checks += fil_checks
-        # the short robustness campaign (verify.campaign): drawn plants, noise, the measured loop
+        # the short robustness campaign (verify.campaigns.campaign): drawn plants, noise, the measured loop
         stage[0] = "campaign"
         camp = campaign_mod.stage(st, art, spec, short=True)
         checks += camp.checks
@@ -572,17 +577,17 @@ def _build(design_path, out_root, stage: list, *, duration, update_golden, with_
 
 def _prog() -> str:
     """How this process was started, as a user would type it."""
-    return "synth-build" if Path(sys.argv[0]).name == "synth-build" else "python -m verify.pipeline"
+    return "synth-build" if Path(sys.argv[0]).name == "synth-build" else "python -m verify.driver.pipeline"
 
 
 def write_summary(out_root: Path, failures: dict | None = None, *, command: str | None = None) -> Path:
     """``out_root/summary.md``: one row per built design, from its metrics.json, and the failures.
 
     Each row says what the build verified (its run length against the design's own, its campaign's runs
-    against the statement's N, "short run" where either is shorter: :func:`verify.report.summary_text`);
+    against the statement's N, "short run" where either is shorter: :func:`verify.reporting.report.summary_text`);
     the page names ``command`` as the one that wrote it (default: this process's command line).
     """
-    from .report import summary_text
+    from ..reporting.report import summary_text
 
     out_root = Path(out_root)
     out_root.mkdir(parents=True, exist_ok=True)
@@ -649,7 +654,7 @@ def main(argv=None) -> int:
                         help="draw no plots (quick checks; report.md says none were drawn)")
     parser.add_argument("--no-golden", dest="check_golden", action="store_false",
                         help="do not hold the figures to designs/golden/ (the perturbation recorder, "
-                             "python -m verify.perturb --record)")
+                             "python -m verify.campaigns.perturb --record)")
     parser.add_argument("--command", default=None,
                         help="the command named in summary.md and each report as the one that wrote them "
                              "(default: this command line; `make synth` passes its own name)")

@@ -4,8 +4,8 @@
 law and scenario (:class:`Stages`; nothing written); :func:`board_of` gives
 its board; :func:`board_timing` the board's output latency from the image's
 cycle count and :func:`board_margins` the margins of the loop it runs. The
-pipeline (:mod:`verify.pipeline`), the campaigns (:mod:`verify.campaign`) and
-firmware in the loop (:mod:`verify.firmware_loop`) take them from here, and
+pipeline (:mod:`verify.driver.pipeline`), the campaigns (:mod:`verify.campaigns.campaign`) and
+firmware in the loop (:mod:`verify.board.firmware_loop`) take them from here, and
 this module imports none of them.
 """
 
@@ -25,9 +25,11 @@ from synth import contract, references
 from synth.errors import ContractError
 from synth.options import OptionError
 
-from . import board as board_mod, campaign_table, design_file
-from .closed_loop import simulate
-from .scenarios import Check, scenario_module
+from ..board import table as board_mod
+from ..campaigns import campaign_table
+from . import design_file
+from ..loops.closed_loop import simulate
+from ..scenarios import Check, scenario_module
 
 
 #: longest run (loop samples) a design may ask for: 10^7 samples is 2.8 h at 1 kHz; longer runs would
@@ -138,7 +140,7 @@ def prepare_config(cfg: dict, path, *, duration: float | None = None, with_scena
     Parameters
     ----------
     cfg : dict
-        A design file's content (validated by :func:`verify.design_file.validate`).
+        A design file's content (validated by :func:`verify.driver.design_file.validate`).
     path : path
         The design file (relative paths in it are resolved against its folder).
     duration : float, optional
@@ -286,11 +288,11 @@ def firmware_budget(art, spec, traj) -> tuple[dict | str, list]:
 
 #: samples of the ideal-state run that price the step when a command has no run of its own (make fil,
 #: make campaign): the step is branch-free but for the wrapper's checks, so its cycles hardly depend
-#: on the state (the latency's margin covers the rest, verify.board.LATENCY_MARGIN)
+#: on the state (the latency's margin covers the rest, verify.board.table.LATENCY_MARGIN)
 TIMING_SAMPLES = 200
 #: seconds of the image's loop the latency's emulated step time is read over (the robot held at its
 #: start, r(k) running): the window firmware in the loop checks every step of in every build
-#: (verify.firmware_loop.SYNTH_WINDOW_S), so the bound has seen the reference's own costly paths
+#: (verify.board.firmware_loop.SYNTH_WINDOW_S), so the bound has seen the reference's own costly paths
 EMULATED_WINDOW_S = 0.5
 
 
@@ -300,7 +302,7 @@ def board_timing(art, spec, traj_c=None, *, st: Stages | None = None):
     The budget's cycle count (:func:`firmware_budget` on the ideal-state run
     ``traj_c``, or the first :data:`TIMING_SAMPLES` of one run here on
     ``st``'s scenario) bounds the output latency
-    (:func:`verify.board.output_latency`); the spec carries it
+    (:func:`verify.board.table.output_latency`); the spec carries it
     (``BoardSpec.latency_s``), so that every loop run with it (the measured
     loop, firmware in the loop, the campaigns) sees the torque switch there
     inside each period.
@@ -325,13 +327,13 @@ def board_timing(art, spec, traj_c=None, *, st: Stages | None = None):
 def board_margins(st: Stages, spec, latency: dict) -> dict:
     """Disk and delay margins of the board's sampled-data loop at build time, and their gate.
 
-    The loop as it runs (:func:`verify.loop_margins.design_margins`): the
+    The loop as it runs (:func:`verify.checks.loop_margins.design_margins`): the
     plant linearized along r(t), the zero-order hold with the output latency,
     the board's velocity estimator, the law's Jacobians; gated against
-    :func:`verify.loop_margins.gate`'s stated minimums. A loop that cannot be
+    :func:`verify.checks.loop_margins.gate`'s stated minimums. A loop that cannot be
     linearized fails the gate with the reason.
     """
-    from . import loop_margins
+    from ..checks import loop_margins
 
     try:
         m = loop_margins.design_margins(st, spec, latency_s=latency["latency_s"])

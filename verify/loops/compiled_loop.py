@@ -1,6 +1,6 @@
 """The generated-C closed loop run entirely in C: plant integrator and controller step in one loop.
 
-The Python loop of :func:`verify.closed_loop.simulate` costs tens of
+The Python loop of :func:`verify.loops.closed_loop.simulate` costs tens of
 microseconds a sample in call overhead (a CasADi call for the plant period,
 a ctypes call and float32 conversions for the step) against ~0.2 us of C
 step. Here one C function runs the whole run: each sample it rounds the
@@ -8,14 +8,14 @@ state and reference to float32, calls the generated ``<prefix>_step``
 through its address in the host library (the very code
 :class:`codegen.host.HostController` calls), widens u back to double and
 advances the plant by one period with the CasADi-generated RK4 integrator
-of :class:`verify.plant_sim.RobotSimulator`, compiled by gcc. The
+of :class:`verify.loops.plant_sim.RobotSimulator`, compiled by gcc. The
 arithmetic is the Python loop's, operation for operation, so the two loops
 give the same trajectory (``tests/test_compiled_loop.py`` holds them to
-:data:`verify.tolerances.COMPILED_LOOP_REL`).
+:data:`verify.checks.tolerances.COMPILED_LOOP_REL`).
 
 It applies to a :class:`codegen.host.HostController` against a
 ``RobotSimulator`` (the controller sees the full state), and to the measured
-loop's :class:`verify.closed_loop.FirmwareController` (the board's
+loop's :class:`verify.loops.controllers.FirmwareController` (the board's
 ``<p>_fw_step`` with the potentiometer, PWM-pin and driver models written
 out in C, line for line the Python model's); every other pair runs in the
 Python loop.
@@ -33,11 +33,11 @@ from . import divergence
 from .plant_sim import RobotSimulator, compile_c, plant_c_source
 
 #: the loops in C, appended to the CasADi-generated integrator with its helpers
-#: (:data:`verify.plant_sim.PLANT_C`); each returns 0, k + 1 when x(k + 1) is not finite, or
+#: (:data:`verify.loops.plant_sim.PLANT_C`); each returns 0, k + 1 when x(k + 1) is not finite, or
 #: -(k + 1) when the integrator failed at sample k (-(n_steps + 1): out of memory).
 #:
 #: ``cl_run``: the generated step (``<p>_step`` of the host build) on the full state.
-#: ``cl_run_board``: the measured loop (:class:`verify.closed_loop.FirmwareController`): the
+#: ``cl_run_board``: the measured loop (:class:`verify.loops.controllers.FirmwareController`): the
 #: potentiometers (calibration inverted, rounded to the nearest code, clipped to 12 bits),
 #: ``<p>_fw_step`` of the host build, the duty the PWM pins carry (``BoardSpec.pin_duty``), the
 #: driver's torque, one sample of delay and the safe state; each line is the Python model's
@@ -176,10 +176,10 @@ def applies(scenario, controller) -> bool:
     """Whether this pair can run in the compiled loop.
 
     A generated-C :class:`codegen.host.HostController`, or the measured loop's
-    :class:`verify.closed_loop.FirmwareController` without injected glitches, against a
-    :class:`verify.plant_sim.RobotSimulator`.
+    :class:`verify.loops.controllers.FirmwareController` without injected glitches, against a
+    :class:`verify.loops.plant_sim.RobotSimulator`.
     """
-    from .closed_loop import FirmwareController
+    from .controllers import FirmwareController
 
     if not isinstance(scenario.simulator, RobotSimulator):
         return False
@@ -189,7 +189,7 @@ def applies(scenario, controller) -> bool:
 
 
 def _library(sim: RobotSimulator):
-    """Both loops, built once per integrator (and cached on disk by :func:`verify.plant_sim.compile_c`)."""
+    """Both loops, built once per integrator (and cached on disk by :func:`verify.loops.plant_sim.compile_c`)."""
     return bind(ctypes.CDLL(str(library_path(sim))))
 
 
@@ -262,9 +262,7 @@ def board_loop(lib, board, *, x0, n_steps: int, period: float, factors=None, noi
         applied torque; with ``split``, the one after the write), ``status`` (N,), ``z`` (N+1, nz), ``counts``, ``x_board``, ``tau_cmd`` and,
         with ``monitor``, ``margin`` (N,).
     """
-    from codegen.board import ADC_FULL_SCALE
-
-    from .closed_loop import STATUS_DRIVERS_OFF
+    from codegen.board import ADC_FULL_SCALE, STATUS_DRIVERS_OFF
 
     spec = board.spec
     n = int(n_steps)
@@ -316,7 +314,7 @@ def raise_for(rc: int, period: float, X=None, names=None) -> None:
     """The loops' failure code as the Python loop's exception (0: nothing).
 
     With the run's states ``X`` (rows 0..rc: row rc is the first non-finite one) and their
-    ``names``, the :class:`verify.divergence.LoopDiverged` names the state entry and the last
+    ``names``, the :class:`verify.loops.divergence.LoopDiverged` names the state entry and the last
     finite state, as the Python loop's does.
     """
     if rc > 0:
@@ -384,7 +382,7 @@ def state_loop(lib, controller, *, x0, R, n_steps: int, period: float, factors=N
 
 
 def run(scenario, controller, n_steps: int) -> dict:
-    """Run the closed loop in C; the arrays of a :class:`verify.closed_loop.Trajectory`'s run part.
+    """Run the closed loop in C; the arrays of a :class:`verify.loops.closed_loop.Trajectory`'s run part.
 
     Returns
     -------

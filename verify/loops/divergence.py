@@ -1,7 +1,7 @@
 """A closed loop that diverges, said as divergence: the time, the joint, the last finite state.
 
-Both loops (:func:`verify.closed_loop.simulate`'s Python loop and the
-compiled one of :mod:`verify.compiled_loop`) raise :class:`LoopDiverged`
+Both loops (:func:`verify.loops.closed_loop.simulate`'s Python loop and the
+compiled one of :mod:`verify.loops.compiled_loop`) raise :class:`LoopDiverged`
 when the plant state becomes non-finite, with one message; the pipeline
 also asks :func:`check_run` of every run of a robot before it compares
 the runs, because a loop can run away without overflowing (the torques
@@ -105,7 +105,7 @@ def check_run(traj, plant, label: str, z_names=()) -> None:
 
     Parameters
     ----------
-    traj : verify.closed_loop.Trajectory
+    traj : verify.loops.closed_loop.Trajectory
     plant : object
         A :class:`plants.RigidBodyPlant` (other plants have no physical bound: nothing is checked).
     label : str

@@ -33,7 +33,7 @@ def _code_digest() -> bytes:
     import sys
 
     h = hashlib.sha256(sys.version.encode())
-    root = Path(__file__).resolve().parent.parent
+    root = Path(__file__).resolve().parents[2]  # the repository: verify/loops/ is two below it
     for pkg in _KEY_PACKAGES:
         for f in sorted((root / pkg).rglob("*")):
             if f.is_file() and "__pycache__" not in f.parts:
@@ -51,7 +51,7 @@ def numpy_run_key(scenario, law, law_file_text: str) -> str | None:
     design's numbers), the law's limits and z0, and the experiment's plant
     integrator (its CasADi function: plant, disturbance, substeps), period,
     x0, length and every r(k). Runs against a
-    :class:`verify.plant_sim.RobotSimulator` only (the long ones).
+    :class:`verify.loops.plant_sim.RobotSimulator` only (the long ones).
     """
     from .plant_sim import RobotSimulator
 

@@ -192,7 +192,7 @@ class RobotSimulator:
         ``[u_before, u_after]`` (2 nq), u_before held from the sample to
         ``t_k + switch_at`` (the torque of the previous step, still on the
         pins) and u_after to the next sample (the board writes the duty as
-        soon as its step ends, :mod:`verify.board`). The period is split
+        soon as its step ends, :mod:`verify.board.table`). The period is split
         exactly there: ``ceil(substeps * switch_at / period)`` RK4 steps
         before the switch and ``substeps`` after, none longer than
         ``period / substeps``.

@@ -10,7 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .scenarios.base import check_status  # noqa: E402
+from ..scenarios.base import check_status  # noqa: E402
 
 # a legend placed "best" tests every drawn point against every spot: seconds a figure on a 50 s run; the
 # reports' legends go top right (the scenarios' plots run in the same process, after this import)
@@ -143,7 +143,7 @@ def verification_scope(*, command: str, run_s: float | None, design_run_s: float
     run_s, design_run_s : float or None
         This build's run length and the design file's own (None: no closed-loop run, the full campaign's page).
     campaign : dict
-        ``metrics["campaign"]`` (verify.campaign.summarize): ``runs``, ``required_runs`` (the statement's
+        ``metrics["campaign"]`` (verify.campaigns.campaign.summarize): ``runs``, ``required_runs`` (the statement's
         N = ceil(ln(1/delta) / ln(1/(1 - epsilon))), 1375 for the defaults), ``duration_s``.
     full_campaign_run_s : float or None
         The run length of the full campaign (``[campaign] duration``, else the design's run).
@@ -251,7 +251,7 @@ def _first(traj, k: int):
     """``traj`` over its first ``k`` samples (itself when it has no more)."""
     if len(traj.t) <= k:
         return traj
-    from .closed_loop import Trajectory
+    from ..loops.closed_loop import Trajectory
 
     return Trajectory(t=traj.t[:k], x=traj.x[:k + 1], y=traj.y[:k], r=traj.r[:k], u=traj.u[:k],
                       status=traj.status[:k], desired=traj.desired[:k], output=traj.output[:k],
@@ -273,7 +273,7 @@ def plot_firmware_loop(fil_run, out_dir: Path, *, output_names, u_names, u_max, 
 
 def firmware_loop_lines(m) -> list[str]:
     """The firmware-in-the-loop section of report.md from ``metrics["firmware_in_the_loop"]``."""
-    lines = ["### Firmware in the loop (the whole image against the plant, verify.firmware_loop)", ""]
+    lines = ["### Firmware in the loop (the whole image against the plant, verify.board.firmware_loop)", ""]
     if not isinstance(m, dict):
         return lines + [f"Firmware in the loop: {m}.", ""]
     if not m.get("pass", False) and "samples_run" not in m:
@@ -312,8 +312,8 @@ def firmware_loop_lines(m) -> list[str]:
 
 
 def campaign_lines(m: dict, *, full_command: str = "make campaign") -> list[str]:
-    """The robustness-campaign section of report.md from ``metrics["campaign"]`` (verify.campaign)."""
-    lines = ["### Robustness campaign (verify.campaign, on Dask)", ""]
+    """The robustness-campaign section of report.md from ``metrics["campaign"]`` (verify.campaigns.campaign)."""
+    lines = ["### Robustness campaign (verify.campaigns.campaign, on Dask)", ""]
     if not m.get("applies", False):
         return lines + [f"No campaign: {m.get('reason', 'not run')}.", ""]
     sp = m["spreads"]
@@ -369,8 +369,8 @@ def _nominal(n: dict) -> str:
 
 
 def campaign_title(results: list) -> str:
-    """How many runs, how many failed and why (the failed runs by reason, verify.campaign.failure_reasons)."""
-    from .campaign_table import failure_reasons
+    """How many runs, how many failed and why (the failed runs by reason, verify.campaigns.campaign.failure_reasons)."""
+    from ..campaigns.campaign_table import failure_reasons
 
     reasons = failure_reasons(results)
     failed = sum(reasons.values())
@@ -551,7 +551,7 @@ def variants_lines(rows: list) -> list[str]:
 def write_report(out_dir: Path, *, name: str, title: str, design, law, scenario, metrics: dict,
                  plots: list[str], variant_lines: list[str] = ()) -> None:
     """Write ``report.md``: design, law, verification, closed-loop results, variants, generated code."""
-    from .readiness import verdict_lines
+    from ..checks.readiness import verdict_lines
 
     m = metrics
     lines = [f"# {name}: {title}", ""]
@@ -580,7 +580,7 @@ def write_report(out_dir: Path, *, name: str, title: str, design, law, scenario,
               f"- Per step (same x, r, z fed to both, {ps['samples']} samples of the run): max |u_C - u_numpy| = "
               f"{ps['max_abs_u']:.3g} ({ps['max_rel_u']:.2e} of the input scale {ps['u_scale']:.4g}); "
               f"each difference against its own bound, the float32 rounding error of the printed step at "
-              f"that sample from a running error analysis of its expression graph (`verify/step_bound.py`; "
+              f"that sample from a running error analysis of its expression graph (`verify/checks/step_bound.py`; "
               f"median bound {_fmt_bound(ps['bound']['median_bound'])}): worst difference / bound = "
               f"{ps['bound']['max_ratio']:.3g}{_fmt_where(ps['bound'])}: "
               f"**{'pass' if ps['pass'] else 'FAIL'}**. "
@@ -640,7 +640,7 @@ def write_report(out_dir: Path, *, name: str, title: str, design, law, scenario,
     if cg.get("sizes"):
         lines += figures_lines("### Sizes (bytes; metrics.json `codegen.sizes`)", cg["sizes"])
     lines += ["## Plots", ""] + ([f"![{p}]({p})" for p in plots] if plots else
-                                     ["(none drawn in this build: `verify.pipeline.build(..., with_plots=False)`)"]) + [""]
+                                     ["(none drawn in this build: `verify.driver.pipeline.build(..., with_plots=False)`)"]) + [""]
     (out_dir / "report.md").write_text("\n".join(lines), encoding="utf-8")
 
 
@@ -659,7 +659,7 @@ def _scope_cells(m: dict) -> tuple[str, str, str]:
 
 def summary_text(metrics: list, failures: dict, *, command: str) -> str:
     """summary.md from the builds' metrics.json (one row each) and the failures of the last run."""
-    from .readiness import summary_cell
+    from ..checks.readiness import summary_cell
 
     rows = ["| design | law | ready to flash | run (design's own) | campaign runs (statement's N) | verified | "
             "per-step max rel. u error (C vs numpy) | RMS tracking error (C) | flash / SRAM (B) | target | checks |",

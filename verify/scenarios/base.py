@@ -1,6 +1,6 @@
 """What an experiment is: the inputs of a closed-loop run, its extras and its checks.
 
-Runs handed to the hooks are a dict label -> :class:`verify.closed_loop.Trajectory`
+Runs handed to the hooks are a dict label -> :class:`verify.loops.closed_loop.Trajectory`
 with the labels ``"numpy"`` (the law's independent numpy implementation)
 and ``"generated_c"`` (the host C build in the loop). When the design file
 declares ``compare_with``, the compared design's numpy run in this same
@@ -79,7 +79,7 @@ class Compared:
         Its law family.
     law, design : object
         Its Law and design (built from its own design file).
-    trajectory : verify.closed_loop.Trajectory
+    trajectory : verify.loops.closed_loop.Trajectory
         Its numpy implementation in the loop of this scenario.
     others : tuple of Compared
         The further designs when ``compare_with`` is a list (this one is

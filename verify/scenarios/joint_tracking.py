@@ -8,7 +8,7 @@ any number of joints) under a law of the robot-law convention
 hinf_block, hinf_continuous, blf, pid).
 
 Wiring: the plant is integrated by RK4 substeps with the law's output held
-over each period (:class:`verify.plant_sim.RobotSimulator`), a
+over each period (:class:`verify.loops.plant_sim.RobotSimulator`), a
 disturbance torque is added at the joints, the robot starts at
 ``q_d(0) + initial_offset`` with ``v_d(0)``. Checks (a failed one fails the
 build): every state of both runs inside the joint position range and the
@@ -31,8 +31,8 @@ from plants import RigidBodyPlant
 from synth.options import REQUIRED, Option, OptionError, Schema
 from synth.references.joint_space import per_joint
 
-from ..metrics import JOINT_LIMIT_KINDS, joint_limit_figures
-from ..plant_sim import RobotSimulator
+from ..checks.metrics import JOINT_LIMIT_KINDS, joint_limit_figures
+from ..loops.plant_sim import RobotSimulator
 from .base import Check, Scenario
 
 #: the two options every robot experiment's schema carries: whether the joint
@@ -180,7 +180,7 @@ def error_figures(run, plant, settle_time: float) -> dict:
 
 
 def run_figures(run, plant, settle_time: float) -> dict:
-    """Everything the experiment reports of one run (error figures and :func:`verify.metrics.joint_limit_figures`)."""
+    """Everything the experiment reports of one run (error figures and :func:`verify.checks.metrics.joint_limit_figures`)."""
     lim = joint_limit_figures(run, plant)
     return {**error_figures(run, plant, settle_time),
             "range_violations": lim["position"]["samples_outside"],
@@ -200,7 +200,7 @@ def experiment_metrics(runs: dict, compared, plant, settle_time: float) -> dict:
 # ----------------------------------------------------------------------------
 # the joint-limit gate of every robot experiment (seed000, seed002, seed003, joint_tracking)
 
-#: check name and words of each limit kind of :func:`verify.metrics.joint_limit_figures`
+#: check name and words of each limit kind of :func:`verify.checks.metrics.joint_limit_figures`
 _LIMIT_WORDS = {"position": ("joint_range", "position", "range"),
                 "velocity": ("velocity_limit", "velocity", "velocity limit"),
                 "torque": ("torque_limit", "torque", "torque limit")}
@@ -280,7 +280,7 @@ def _figure(v) -> str:
 
 
 def limit_report_lines(figures_by_run: dict, *, mode: str = "check", reason: str | None = None) -> list:
-    """Markdown: the joint-limit figures of every run (label -> :func:`verify.metrics.joint_limit_figures`)."""
+    """Markdown: the joint-limit figures of every run (label -> :func:`verify.checks.metrics.joint_limit_figures`)."""
     if not figures_by_run:
         return []
     lines = ["### Joint range, velocity and torque limits over the whole run", "",

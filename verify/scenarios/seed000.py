@@ -45,9 +45,9 @@ from synth.options import REQUIRED, Option, OptionError, Schema
 from synth.references.joint_space import min_jerk
 from synth.solvers import game_riccati
 
-from ..closed_loop import STATUS_FAULT, STATUS_NONFINITE_INPUT
-from ..metrics import joint_limit_figures, mse_over_time, rise_time, running_mse, settling_time
-from ..plant_sim import RobotSimulator
+from ..loops.closed_loop import STATUS_FAULT, STATUS_NONFINITE_INPUT
+from ..checks.metrics import joint_limit_figures, mse_over_time, rise_time, running_mse, settling_time
+from ..loops.plant_sim import RobotSimulator
 from .base import Scenario
 from .joint_tracking import LIMIT_OPTIONS, limit_checks, limit_mode, limit_report_lines
 
@@ -137,7 +137,7 @@ def _numpy_disturbance(disturbance, t):
 
 
 # ----------------------------------------------------------------------------
-# figures of a run (generic: candidates for verify/metrics.py)
+# figures of a run (generic: candidates for verify/checks/metrics.py)
 
 def comparison_figures(t, err, *, band, steady_from):
     """Speed and rejection figures of a run (used for both laws of Section 6)."""
@@ -162,7 +162,7 @@ def compared_designs(compared) -> list:
 
 
 def limit_metrics(runs, compared, plant) -> dict:
-    """``joint_limits``: :func:`verify.metrics.joint_limit_figures` of every run and of each compared one."""
+    """``joint_limits``: :func:`verify.checks.metrics.joint_limit_figures` of every run and of each compared one."""
     figs = {label: joint_limit_figures(tr, plant) for label, tr in runs.items()}
     for c in compared_designs(compared):
         figs[f"compared {c.design_name}"] = joint_limit_figures(c.trajectory, plant)

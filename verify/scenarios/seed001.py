@@ -8,7 +8,7 @@ settings of the weights (Tables I, II).
 
 Reading of the paper (ours, tested): the plotted "output position" is the
 plant output of eq. (6), the ZMP ``p``; the step is at sample 0; the
-percentages are relative to the step height (:func:`verify.metrics.step_response`).
+percentages are relative to the step height (:func:`verify.checks.metrics.step_response`).
 
 The tables are not coded here: their rows are ``[[variants]]`` of
 ``designs/cart_table_preview.toml`` (Table I) and
@@ -33,8 +33,8 @@ import numpy as np
 
 from synth.options import Option, Schema
 
-from ..closed_loop import STATUS_SATURATED
-from ..metrics import step_response
+from ..loops.closed_loop import STATUS_SATURATED
+from ..checks.metrics import step_response
 from .base import Check, Scenario
 
 #: options of ``[scenario] kind = "zmp_step"``
@@ -500,7 +500,7 @@ def make(plant, law, design, *, reference=None, **options) -> Scenario:
     from plants import as_linear_plant
     from synth.laws.preview import PreviewDesign
 
-    from ..plant_sim import LinearSimulator
+    from ..loops.plant_sim import LinearSimulator
 
     opt = OPTIONS.validate(options)
     if reference is not None:

@@ -20,9 +20,9 @@ from plants.reference import PinocchioDynamics
 
 from synth.options import Option, Schema
 
-from ..plant_sim import RobotSimulator
+from ..loops.plant_sim import RobotSimulator
 from .base import Scenario
-from ..metrics import joint_limit_figures
+from ..checks.metrics import joint_limit_figures
 from .joint_tracking import LIMIT_OPTIONS, check_robot_law, limit_checks, limit_mode, limit_report_lines
 
 #: options of the ``[scenario]`` table

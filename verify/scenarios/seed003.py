@@ -8,7 +8,7 @@ log scale), 7-8 (error norm) and Table II (``J_e = int |e|^2 dt``,
 
 Here: the plant is integrated with fixed-step RK4 at ``rk4_step`` (default
 10 us, as in the seed) with the controller held over its own period (ZOH),
-by the compiled integrator of :mod:`verify.plant_sim`. The reference is the
+by the compiled integrator of :mod:`verify.loops.plant_sim`. The reference is the
 design file's ``[reference]`` (``kind = "walking"``: footsteps, ZMP preview
 and leg IK, :func:`synth.references.walking.walking`). Table II and the
 figures use the left leg's hip flexion and knee (:data:`TABLE_II_JOINTS`).
@@ -36,9 +36,9 @@ import numpy as np
 from synth.laws.blf import BLFDesign, barrier_margin, barrier_z
 from synth.options import Option, OptionError, Schema
 
-from ..closed_loop import STATUS_FAULT
-from ..metrics import joint_limit_figures
-from ..plant_sim import RobotSimulator
+from ..loops.closed_loop import STATUS_FAULT
+from ..checks.metrics import joint_limit_figures
+from ..loops.plant_sim import RobotSimulator
 from .base import Check, Scenario
 from .joint_tracking import LIMIT_OPTIONS, limit_checks, limit_mode, limit_report_lines
 
@@ -156,7 +156,7 @@ def scenario_notes(reference, rk4_step: float, substeps: int, period: float, q0_
     """Report lines: the reference's notes and what this experiment chose."""
     return tuple(reference.notes) + (
         f"Plant: RK4 at a fixed {rk4_step * 1e6:g} us step ({substeps} substeps per {period * 1e3:g} ms "
-        "controller period, ZOH), as seed 003 Sec. IV; compiled integrator (verify.plant_sim).",
+        "controller period, ZOH), as seed 003 Sec. IV; compiled integrator (verify.loops.plant_sim).",
         f"Start: q(0) = q_d(0) + {q0_offset:g} rad on every joint (ours), at the reference's velocity.",
         f"Table II: J_e = int e^2 dt (rad^2 s), J_c = int u^2 dt (N^2 m^2 s) of {TABLE_II_JOINTS['hip']} and "
         f"{TABLE_II_JOINTS['knee']}; the seed does not state its units, so compare ratios.")
@@ -229,7 +229,7 @@ def table_ii(traj, joints: dict) -> dict:
 
 
 def joint_range_figures(traj, plant) -> dict:
-    """:func:`verify.metrics.joint_limit_figures` of a run, and its worst position excursion in degrees.
+    """:func:`verify.checks.metrics.joint_limit_figures` of a run, and its worst position excursion in degrees.
 
     ``worst_excursion_deg`` (negative: the closest approach to a bound,
     inside the range) is the figure the biped designs' golden files pin.
@@ -315,7 +315,7 @@ def extra_metrics(runs, compared, *, plant, law, design, joints) -> dict:
 
     Keys: ``own_family``; ``compared`` (design, family or None);
     ``table_ii`` (run label or ``"compared"`` -> indices); ``table_ii_paper``;
-    ``joint_range`` (label or ``"compared"`` -> :func:`verify.metrics.joint_limit_figures`); ``barrier`` (run
+    ``joint_range`` (label or ``"compared"`` -> :func:`verify.checks.metrics.joint_limit_figures`); ``barrier`` (run
     label -> figures, for a BLF design: what :func:`checks` reads) and
     ``barrier_compared`` (the compared design's, when it is BLF: reported
     only); ``comparison`` (ratios against the paper's, or None).

@@ -23,7 +23,7 @@ replayed through the target build):
   design, law, scenario) and of its C generation + host and target build;
   the closed loop's wall time per sample (plant integration included) with
   the law's numpy step (Pinocchio) and with the generated C (the compiled
-  loop, ``verify.compiled_loop``), and against the plain Python loop a user
+  loop, ``verify.loops.compiled_loop``), and against the plain Python loop a user
   would write first (RK4 over Pinocchio's ABA, the numpy step), as ratios
   measured in the same run.
 
@@ -35,7 +35,7 @@ from flash waiting every time), which the budget gate of ``make synth``
 (:mod:`codegen.budget`) uses too; the floor's prices
 (:data:`codegen.cycles.FLOOR_COST`) are stated there.
 
-Then the scaling benchmark (:mod:`verify.bench_scaling`): each robot law
+Then the scaling benchmark (:mod:`verify.sweeps.bench_scaling`): each robot law
 family on robots of 2 to 12 joints, beside the robot's recursive floor.
 
 Results go to ``build/bench.json`` (``designs`` maps each design to its
@@ -64,8 +64,9 @@ from codegen.cycles import (CLOCK_HZ, DATA_MOVE_CYCLES, FLASH_WAIT_STATES, FLOOR
                             PREFETCH_LINES, CycleModel, data_floor_cycles, floor_cycles)
 
 from . import bench_scaling
-from .closed_loop import NumpyController, simulate
-from .stages import prepare
+from ..loops.controllers import NumpyController
+from ..loops.closed_loop import simulate
+from ..driver.stages import prepare
 
 
 
@@ -128,7 +129,7 @@ def plain_pinocchio_loop_s(st, n: int) -> float | None:
     """
     from plants.reference import PinocchioDynamics
 
-    from .plant_sim import RobotSimulator, rk4_step
+    from ..loops.plant_sim import RobotSimulator, rk4_step
 
     sc = st.scenario
     sim = sc.simulator
@@ -293,11 +294,11 @@ def _markdown(results, sincos=None):
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m verify.bench", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m verify.sweeps.bench", description=__doc__.splitlines()[0])
     parser.add_argument("designs", nargs="*", type=Path)
     parser.add_argument("--samples", type=int, default=200)
     parser.add_argument("--out", type=Path, default=Path("build"))
-    parser.add_argument("--no-scaling", action="store_true", help="skip the scaling benchmark (verify.bench_scaling)")
+    parser.add_argument("--no-scaling", action="store_true", help="skip the scaling benchmark (verify.sweeps.bench_scaling)")
     args = parser.parse_args(argv)
     designs = args.designs or sorted(Path("designs").glob("*.toml"))
     with tempfile.TemporaryDirectory() as tmp:

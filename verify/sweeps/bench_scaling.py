@@ -18,7 +18,7 @@ project (:class:`codegen.cycles.CycleModel`, as the budget gate uses):
 - ``ratio``: ``step_cycles / floor`` (the whole step, so the wrapper counts
   against the law) and ``law_ratio``: ``law_cycles / floor``;
 - ``max_rate_hz``: the highest loop rate at which the whole step uses at
-  most :data:`verify.bench.MAX_LOOP_LOAD_PCT` of the period;
+  most :data:`verify.sweeps.bench.MAX_LOOP_LOAD_PCT` of the period;
 - ``law_flash_bytes``: text + data of the controller's objects (the law and
   its wrapper, without the firmware around them); ``sx_instructions``: the
   step's CasADi graph size.

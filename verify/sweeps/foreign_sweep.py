@@ -1,11 +1,11 @@
 """Foreign robots on default options: every robot law family on four robots of example-robot-data.
 
-``python -m verify.foreign_sweep --out build/foreign`` (``make foreign``)
+``python -m verify.sweeps.foreign_sweep --out build/foreign`` (``make foreign``)
 writes one design file per case (a 0.1 rad sinusoid at 0.5 Hz on every
 joint about the middle of its range, 40 % of the half range where that is
 shorter; 1 kHz, 100 Hz for the seed-000 families; the generic
 ``joint_tracking`` experiment; no ``[law.options]``, no ``[board]``),
-builds each with ``python -m verify.pipeline --duration 2 --no-golden
+builds each with ``python -m verify.driver.pipeline --duration 2 --no-golden
 --no-plots`` in a subprocess with a time limit, and writes
 ``table.md`` and ``table.json``: per case, built or not, the seconds and
 the message's first failure (the limit it names). ``--actuator
@@ -102,7 +102,7 @@ def run_case(out: Path, robot: str, family: str, actuator: float | None) -> dict
     path.write_text(design_text(robot, family, actuator), encoding="utf-8")
     t0 = time.monotonic()
     try:
-        p = subprocess.run([sys.executable, "-m", "verify.pipeline", "--out", str(out / "build"), "--duration", "2",
+        p = subprocess.run([sys.executable, "-m", "verify.driver.pipeline", "--out", str(out / "build"), "--duration", "2",
                             "--no-golden", "--no-plots", str(path)], capture_output=True, text=True,
                            timeout=TIME_LIMIT_S, env=dict(os.environ))
         text, rc = p.stdout + p.stderr, p.returncode
@@ -116,7 +116,7 @@ def run_case(out: Path, robot: str, family: str, actuator: float | None) -> dict
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m verify.foreign_sweep", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m verify.sweeps.foreign_sweep", description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", default="build/foreign", help="folder of the design files, builds, logs and table")
     ap.add_argument("--robots", nargs="*", choices=sorted(ROBOTS), default=list(ROBOTS))
     ap.add_argument("--families", nargs="*", choices=FAMILIES, default=list(FAMILIES))

@@ -1,6 +1,6 @@
 """``make misra``: cppcheck with its MISRA C:2012 addon over every design's generated C and firmware.
 
-    python -m verify.misra [designs...]
+    python -m verify.sweeps.misra [designs...]
 
 Writes ``build/misra.md``: findings per rule and per file (the CasADi law
 file, our wrapper, our firmware templates as rendered). Exit status 1 when
@@ -22,7 +22,7 @@ from pathlib import Path
 
 import codegen
 
-from .stages import prepare
+from ..driver.stages import prepare
 
 #: our templates, as rendered (the law file is CasADi's)
 OURS = ("_controller.c", "_controller.h", "_main.c", "_startup.c", "_board.c", "_board.h", "_io.c")
@@ -44,7 +44,7 @@ def findings(out_dir: Path) -> list[tuple[str, int, str, str]]:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m verify.misra", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python -m verify.sweeps.misra", description=__doc__.splitlines()[0])
     ap.add_argument("designs", nargs="*", type=Path)
     args = ap.parse_args(argv)
     if shutil.which("cppcheck") is None:
