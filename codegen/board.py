@@ -10,7 +10,12 @@ target):
    calibrated span widened by a margin, or one that moved farther than
    the joint can move in one period (a glitch), is a sensor fault;
 2. velocity estimate from the counts (the rig measures no velocity):
-   a first-order filtered difference or an alpha-beta tracker;
+   a first-order filtered difference, an alpha-beta tracker, or the
+   model-based observer of :mod:`synth.observer` (the robot's dynamics
+   predicted with the torque the pins carried, corrected by a Kalman
+   gain, handed to the law at the instant its torque lands), printed
+   with the law's printer and wrapper as ``<p>_obs_law.{c,h}`` and
+   ``<p>_obs_controller.{c,h}``;
 3. r(k) generated on the board: a CasADi closed form of t printed as
    float32 C, or a table of float32 (or scaled int16) rows in flash at the
    loop rate, with repeated stretches (a periodic gait) stored once;
@@ -237,6 +242,13 @@ class BoardReference:
 
 #: when the duty reaches the pins (BoardSpec.output_timing)
 OUTPUT_TIMINGS = ("end_of_step", "next_tick")
+#: the velocity estimators the board layer prints (BoardSpec.estimator)
+ESTIMATORS = ("filtered_difference", "alpha_beta", "observer")
+
+
+def observer_prefix(prefix: str) -> str:
+    """The symbol prefix of a board's observer: ``<prefix>_obs`` (every symbol still starts with the design's)."""
+    return f"{prefix}_obs"
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -283,11 +295,15 @@ class BoardSpec:
         GPIO outputs of each joint: direction (INA; INB its complement) and enable (EN/DIAG).
     actuator_constant : tuple of float
         N m per unit duty per joint: torque = constant x duty x (dir ? -1 : 1).
-    estimator : {"filtered_difference", "alpha_beta"}
+    estimator : {"filtered_difference", "alpha_beta", "observer"}
     cutoff_hz : float or None
         filtered_difference: v(k) = a v(k-1) + (1 - a)(q(k) - q(k-1)) / T, a = exp(-2 pi cutoff T).
     alpha, beta : float or None
         alpha_beta: q_p = q_h + T v; e = q(k) - q_p; q_h = q_p + alpha e; v += (beta / T) e.
+    observer : synth.law.Law or None
+        observer: the observer's step as a law (read by attribute only, as the law is:
+        :func:`synth.observer.law`), x = [q_meas, tau_a, tau_b, first], z = its state, u = the
+        [q, v] the law gets; None for the other estimators.
     output_timing : {"end_of_step", "next_tick"}
         When the step's duty reaches the pins: as soon as the step ends (the
         latency is the step's time) or at the next tick (a full period).
@@ -333,6 +349,7 @@ class BoardSpec:
     notes: tuple = ()
     output_timing: str = "next_tick"
     latency_s: float | None = None
+    observer: object = None
 
     def __post_init__(self):
         n = self.nq
@@ -345,8 +362,16 @@ class BoardSpec:
                 raise ValueError(f"board: {f} has {len(getattr(self, f))} entries for {n} joints")
         if not 0 < self.pwm_load < 65536:
             raise ValueError(f"board: PWM load {self.pwm_load} does not fit the 16-bit PWM counter")
-        if self.estimator not in ("filtered_difference", "alpha_beta"):
-            raise ValueError(f"board: unknown estimator {self.estimator!r}")
+        if self.estimator not in ESTIMATORS:
+            raise ValueError(f"board: unknown estimator {self.estimator!r}, one of {ESTIMATORS}")
+        if (self.estimator == "observer") != (self.observer is not None):
+            raise ValueError("board: the observer's step is given exactly when estimator = 'observer'")
+        if self.observer is not None:
+            o = self.observer
+            if (o.nx, o.nr, o.nu, o.period) != (3 * n + 1, 0, 2 * n, self.period):
+                raise ValueError(f"board: the observer maps (x[{o.nx}], r[{o.nr}]) -> u[{o.nu}] at {o.period} s; "
+                                 f"the board needs x = [q_meas, tau_a, tau_b, first] ({3 * n + 1}), no r, u = "
+                                 f"[q, v] ({2 * n}) at {self.period} s")
         if self.output_timing not in OUTPUT_TIMINGS:
             raise ValueError(f"board: output_timing {self.output_timing!r}, one of {OUTPUT_TIMINGS}")
 
@@ -446,8 +471,9 @@ class BoardSpec:
             "pwm": {"hz": self.pwm_hz, "hz_actual": self.pwm_hz_actual, "clock_hz": self.pwm_clock_hz,
                     "load": self.pwm_load, "outputs": list(self.pwm_outputs), "pctl": PWM_PCTL},
             "actuator_constant": list(self.actuator_constant),
-            "estimator": {"kind": self.estimator, "cutoff_hz": self.cutoff_hz, "alpha": self.alpha,
-                          "beta": self.beta},
+            "estimator": ({"kind": self.estimator, "cutoff_hz": self.cutoff_hz, "alpha": self.alpha,
+                           "beta": self.beta} if self.observer is None else
+                          dict(self.observer.extra.get("observer", {}), kind="observer")),
             "output_timing": self.output_timing,
             "reference": self.reference.summary(),
         }
@@ -456,6 +482,8 @@ class BoardSpec:
         """Bytes that identify the board sources (for the build digest)."""
         yield json.dumps(self.summary(), sort_keys=True).encode()
         yield from self.reference.digest_parts()
+        if self.observer is not None:
+            yield self.observer.step.serialize().encode()
 
 
 # ------------------------------------------------------------------------------------------------
@@ -498,6 +526,11 @@ def _context(spec: BoardSpec, law_spec, digest: str) -> dict:
         ref_kind=ref.kind, ref_samples=ref.n_samples, ref_last=ref.n_samples - 1, ref_storage=ref.storage,
         slew_check=any(c < 65535 for c in spec.max_step_counts),
     )
+    if spec.observer is not None:
+        # the torque the pins carry, as the board computes it back from the duty it wrote:
+        # k x min(n, LOAD) / (LOAD + 1) x sign (the generator's high time, BoardSpec.pin_duty)
+        ctx.update(obs_p=observer_prefix(p), obs_P=observer_prefix(p).upper(),
+                   k_act=[c_float(k) for k in spec.actuator_constant])
     if ref.kind == "table":
         values = ref.stored_values()
         if ref.storage == "float32":
@@ -533,6 +566,9 @@ def source_files(spec: BoardSpec, prefix: str) -> list:
     out = [(f"c/{prefix}_board.c", False)]
     if spec.reference.kind == "closed_form":
         out.append((f"c/{prefix}_ref.c", True))
+    if spec.observer is not None:
+        op = observer_prefix(prefix)
+        out += [(f"c/{op}_law.c", True), (f"c/{op}_controller.c", False)]
     return out
 
 
@@ -573,8 +609,34 @@ def write_sources(spec: BoardSpec, law_spec, c_dir: str, digest: str) -> list:
     fn = reference_function(spec, p)
     if fn is not None:
         written += list(casadi_c.generate(fn, c_dir))
+    if spec.observer is not None:
+        written += write_observer_sources(spec.observer, observer_prefix(p), c_dir, digest)
     for name in ("board.h", "board.c"):
         path = os.path.join(c_dir, f"{p}_{name}")
+        render.render(f"{name}.j2", ctx, path)
+        written.append(path)
+    return written
+
+
+def write_observer_sources(observer, prefix: str, c_dir: str, digest: str) -> list:
+    """The observer's step printed as the law's is: ``<prefix>_law.{c,h}`` and its wrapper ``<prefix>_controller.{c,h}``.
+
+    The same printer (:func:`codegen.casadi_c.generate`) and the same wrapper
+    templates, so the observer gets the law's guards: non-finite inputs, its
+    output limits and its state range (``synth.observer``'s wide bounds: an
+    observer past them has lost the robot).
+    """
+    from . import casadi_c, render
+    from . import spec as spec_mod
+
+    ospec = spec_mod.law_spec(observer, prefix)
+    fn = casadi_c.law_function(ospec)
+    written = list(casadi_c.generate(fn, c_dir))
+    ctx, _ = render.context(ospec, digest)
+    reaching = casadi_c.nonfinite_reaching_inputs(fn)
+    ctx = dict(ctx, x_tested=[i for i in range(ospec.nx) if (0, i) not in reaching], r_tested=[])
+    for name in ("controller.h", "controller.c"):
+        path = os.path.join(c_dir, f"{prefix}_{name}")
         render.render(f"{name}.j2", ctx, path)
         written.append(path)
     return written

@@ -75,6 +75,9 @@ class HostController:
     ----------
     artifacts : codegen.Artifacts
         From :func:`codegen.emit`.
+    part : {"law", "observer"}
+        The law's wrapper (``<prefix>_step``), or the board's observer's
+        (``<prefix>_obs_step``, :mod:`synth.observer`) in the same library.
 
     Attributes
     ----------
@@ -88,9 +91,17 @@ class HostController:
     Python, sized by ``<prefix>_state_size()``.
     """
 
-    def __init__(self, artifacts):
+    def __init__(self, artifacts, *, part: str = "law"):
         with open(artifacts.manifest, encoding="utf-8") as fh:
             man = json.load(fh)
+        if part == "observer":  # the board's observer: another wrapper in the same library (codegen.board)
+            obs = (man.get("board") or {}).get("observer_wrapper")
+            if obs is None:
+                raise ValueError(f"{artifacts.manifest}: the build has no observer (its board's estimator is not "
+                                 "'observer')")
+            man = dict(man, **obs, certificate=None)
+        elif part != "law":
+            raise ValueError(f"part must be 'law' or 'observer', got {part!r}")
         self.prefix = p = man["prefix"]
         self.nx, self.nr, self.nz, self.nu = (int(man[k]) for k in ("nx", "nr", "nz", "nu"))
         self._lib = lib = _load_private(artifacts.host_lib)

@@ -45,17 +45,26 @@ def footprint(elf_size, stack_bytes):
         fits=flash <= FLASH_BYTES and sram <= SRAM_BYTES)
 
 
-def board_entry(board):
+def board_entry(board, *, prefix: str):
     """The manifest's ``board``: the board layer's pins, calibration, PWM, estimator and r(k), or None.
 
     Parameters
     ----------
     board : codegen.board.BoardSpec or None
+    prefix : str
+        The design's prefix: a board's observer is the wrapper ``observer_wrapper.prefix``
+        (``<prefix>_obs``) in the same library, with its sizes.
     """
     if board is None:
         return None
     out = board.summary()
     out["reference_table_bytes"] = board.reference.table_bytes  # flash of r(k), for the budget
+    if board.observer is not None:
+        from .board import observer_prefix
+
+        o = board.observer
+        out["observer_wrapper"] = {"prefix": observer_prefix(prefix), "nx": o.nx, "nr": o.nr, "nz": o.nz,
+                                   "nu": o.nu}
     return out
 
 

@@ -208,7 +208,7 @@ def emit(law, out_dir, *, prefix, target=True, board=None):
             wrapper=spec_mod.wrapper_manifest(spec),
             certificate=spec_mod.certificate_manifest(spec),
             host_lib=host_lib, target_elf=elf, sizes=sizes,
-            board=manifest.board_entry(board),
+            board=manifest.board_entry(board, prefix=p),
             notes=list(spec.notes))
         manifest.write(tmp, data)
         _install(tmp, out_dir)

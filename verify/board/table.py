@@ -62,8 +62,10 @@ BOARD_OPTIONS = Schema(
            "limit, so that full duty gives the joint's torque limit; ours)", kind="vector", low=0.0,
            low_open=True),
     Option("estimator", "filtered_difference", "-", "velocity estimate from the measured angles (the rig "
-           "measures no velocity): a first-order filtered difference or an alpha-beta tracker", kind="str",
-           choices=("filtered_difference", "alpha_beta")),
+           "measures no velocity): a first-order filtered difference, an alpha-beta tracker, or the model-based "
+           "observer (synth.observer: the robot's dynamics predicted with the torque the pins carried, corrected "
+           "by a steady-state Kalman gain, predicted to when the torque lands)", kind="str",
+           choices=cb.ESTIMATORS),
     Option("cutoff_hz", None, "Hz", "filtered_difference: cut-off frequency of the first-order filter, below "
            "half the loop rate (default: a twentieth of the loop rate, ours: 50 Hz at 1 kHz, where a one-count "
            "flip of a 12-bit pot on a +-2 pi joint, 3.8 mrad, moves the estimate by 1 rad/s)", low=0.0,
@@ -71,6 +73,14 @@ BOARD_OPTIONS = Schema(
     Option("alpha", 0.5, "-", "alpha_beta: position gain (ours)", low=0.0, low_open=True, high=1.0),
     Option("beta", 0.1, "-", "alpha_beta: velocity gain, 0 < beta < 4 - 2 alpha for a stable tracker (ours)",
            low=0.0, low_open=True, high=4.0, high_open=True),
+    Option("observer_torque_noise", None, "N m", "observer: RMS of the torque its model does not know, per joint "
+           "(one number: every joint); larger is a faster observer that trusts the model less and lets more count "
+           "noise into v (default: a fifth of each joint's RMS torque along the reference, the campaigns' +-20 % "
+           "masses, and at least 1 % of its actuator constant; ours)", kind="vector", low=0.0, low_open=True),
+    Option("observer_disturbance", False, "-", "observer: estimate an integrating disturbance torque per joint "
+           "(a constant or slow load the model lacks: seed 000's arm runs under pi cos(2 pi k t) N m)", kind="bool"),
+    Option("observer_disturbance_noise", None, "N m/sqrt(s)", "observer with the disturbance state: its random "
+           "walk per joint (default: the torque noise per sqrt(s); ours)", kind="vector", low=0.0, low_open=True),
     Option("reference_storage", "float32", "-", "a tabulated r(k): float32 rows, or int16 codes with a "
            "per-column offset and step (half the flash, a quantization of 1/65534 of each column's span)",
            kind="str", choices=("float32", "int16")),
@@ -89,7 +99,20 @@ BOARD_OPTIONS = Schema(
 DEFAULT_CUTOFF_DIVISOR = 20.0
 
 #: options that belong to one estimator only: given for the other one, they are refused
-ESTIMATOR_ONLY = {"cutoff_hz": "filtered_difference", "alpha": "alpha_beta", "beta": "alpha_beta"}
+ESTIMATOR_ONLY = {"cutoff_hz": "filtered_difference", "alpha": "alpha_beta", "beta": "alpha_beta",
+                  "observer_torque_noise": "observer", "observer_disturbance": "observer",
+                  "observer_disturbance_noise": "observer"}
+#: the observer's default torque noise: this fraction of each joint's RMS torque along the reference (the
+#: campaigns draw masses, centres of mass and inertias within +-20 %: the model's torque is off by about
+#: that much), and at least OBSERVER_NOISE_FLOOR of the joint's actuator constant (ours)
+OBSERVER_NOISE_FRACTION = 0.2
+OBSERVER_NOISE_FLOOR = 0.01
+#: samples of the reference the default torque noise and the operating point are read from (ours)
+OBSERVER_REFERENCE_SAMPLES = 201
+#: the observer's provisional latency for ``end_of_step`` before the image's cycle count is known, as a
+#: fraction of the period (ours: the laws here take 0.2-5 % of it); the build then re-designs the observer
+#: at the measured latency (verify.driver.stages.board_timing)
+OBSERVER_PROVISIONAL_LATENCY = 0.01
 
 #: PWM module clock divider (PWMCC.USEPWM = 0: the system clock); 16-bit counter
 PWM_CLOCK_HZ = CPU_HZ
@@ -180,7 +203,7 @@ def _turn_window(plant, reference, duration: float, joints) -> tuple[np.ndarray,
     return centre - np.pi, centre + np.pi
 
 
-def board_spec(table: dict, plant, law, *, reference, duration: float) -> cb.BoardSpec:
+def board_spec(table: dict, plant, law, *, reference, duration: float, disturbance_rms=None) -> cb.BoardSpec:
     """The :class:`codegen.board.BoardSpec` of a design: its ``[board]`` table over the defaults.
 
     Parameters
@@ -197,6 +220,9 @@ def board_spec(table: dict, plant, law, *, reference, duration: float) -> cb.Boa
         itself (tabulated).
     duration : float
         Length of the experiment (s): the samples r(k) covers.
+    disturbance_rms : array_like, optional
+        RMS per joint of the experiment's disturbance torque (N m): the observer's default torque noise
+        includes it (the disturbance is torque its model does not know).
 
     Raises
     ------
@@ -294,14 +320,23 @@ def board_spec(table: dict, plant, law, *, reference, duration: float) -> cb.Boa
         _fail("beta", beta, f"the alpha-beta tracker is unstable for beta >= 4 - 2 alpha = {4 - 2 * alpha:g}")
 
     ref = _reference(reference, law, duration, opt["reference_storage"])
+    obs = None
+    if est == "observer":
+        latency = T if opt["output_timing"] == "next_tick" else OBSERVER_PROVISIONAL_LATENCY * T
+        obs = observer_law(plant, law, reference=reference, duration=duration, latency_s=latency,
+                           rad_per_count=rad_per_count, actuator_constant=k_act, table=opt,
+                           disturbance_rms=disturbance_rms)
     notes.append(f"Measured: the joint angles, by potentiometers on the 12-bit ADC, counts "
                  f"{[int(c) for c in c_min]} at q_min and {[int(c) for c in c_max]} at q_max "
                  f"({np.round(np.abs(rad_per_count), 6).tolist()} rad per count); a count outside the span by "
                  f"more than {margin} or a jump of more than {slew:g} x v_max x T is a sensor fault.")
-    notes.append(("Velocity: filtered difference of the counts, first order, cut-off "
-                  f"{cutoff:g} Hz." if est == "filtered_difference" else
-                  f"Velocity: alpha-beta tracker, alpha = {alpha:g}, beta = {beta:g}.")
-                 + " The law gets [measured q, estimated v].")
+    if obs is None:
+        notes.append(("Velocity: filtered difference of the counts, first order, cut-off "
+                      f"{cutoff:g} Hz." if est == "filtered_difference" else
+                      f"Velocity: alpha-beta tracker, alpha = {alpha:g}, beta = {beta:g}.")
+                     + " The law gets [measured q, estimated v].")
+    else:
+        notes.append(obs.extra["observer_notes"])
     notes.append(f"Drivers: PWM at {PWM_CLOCK_HZ / (load + 1):g} Hz ({load + 1} counts per period), torque = "
                  f"{np.round(k_act, 4).tolist()} N m x duty, direction bit per joint.")
     notes.append("r(k) on the board: " + ("closed form (CasADi, float32 C)" if ref.kind == "closed_form" else
@@ -317,7 +352,78 @@ def board_spec(table: dict, plant, law, *, reference, duration: float) -> cb.Boa
         pwm_outputs=outputs, pwm_generators=tuple(x // 2 for x in outputs), dir_pins=dir_pins,
         enable_pins=enable_pins, actuator_constant=tuple(float(k) for k in k_act), estimator=est,
         cutoff_hz=cutoff, alpha=alpha, beta=beta, reference=ref, notes=tuple(notes),
-        output_timing=opt["output_timing"])
+        output_timing=opt["output_timing"], observer=obs)
+
+
+def _reference_samples(reference, law, duration: float, n: int) -> np.ndarray:
+    """r(t) at ``n`` instants across the experiment, rows [q_d, v_d, a_d]."""
+    f = reference.r if hasattr(reference, "r") else reference
+    ts = np.linspace(0.0, max(duration - law.period, 0.0), n)
+    return np.array([np.asarray(f(t), float).reshape(-1) for t in ts])
+
+
+def observer_law(plant, law, *, reference, duration: float, latency_s: float, rad_per_count, actuator_constant,
+                 table: dict, disturbance_rms=None):
+    """The board's observer (:mod:`synth.observer`) as a law, from the ``[board]`` table's observer options.
+
+    Its gain is designed at the reference's middle sample (q_d, v_d and the torque of a_d there); its default
+    torque noise is :data:`OBSERVER_NOISE_FRACTION` of each joint's RMS torque along the reference and the
+    experiment's disturbance RMS (root sum of squares), at least :data:`OBSERVER_NOISE_FLOOR` of its actuator
+    constant.
+    """
+    from synth import observer
+
+    n = plant.nq
+    R = _reference_samples(reference, law, duration, OBSERVER_REFERENCE_SAMPLES)
+    if R.shape[1] < 3 * n:
+        raise ValueError(f"board: the observer needs r = [q_d, v_d, a_d] of {n} joints, the law's r has {R.shape[1]}")
+    tau = np.array([np.asarray(plant.inverse_dynamics(r[:n], r[n:2 * n], r[2 * n:3 * n]), float).reshape(n)
+                    for r in R])
+    k_act = np.asarray(actuator_constant, float).reshape(n)
+    if table.get("observer_torque_noise") is None:
+        w = np.zeros(n) if disturbance_rms is None else np.asarray(disturbance_rms, float).reshape(n)
+        model = OBSERVER_NOISE_FRACTION * np.sqrt(np.mean(tau ** 2, axis=0))
+        sigma = np.maximum(np.hypot(model, w), OBSERVER_NOISE_FLOOR * k_act)
+    else:
+        sigma = _per_joint("observer_torque_noise", table["observer_torque_noise"], n, plant.joint_names)
+    dist = bool(table.get("observer_disturbance", False))
+    dn = table.get("observer_disturbance_noise")
+    if dn is not None:
+        dn = _per_joint("observer_disturbance_noise", dn, n, plant.joint_names)
+    mid = R[len(R) // 2]
+    od = observer.design(plant, period=law.period, latency_s=latency_s, rad_per_count=rad_per_count,
+                         torque_noise=sigma, disturbance=dist, disturbance_noise=dn,
+                         operating_point=(mid[:n], mid[n:2 * n], tau[len(R) // 2]))
+    obs = observer.law(od)
+    obs.extra["observer_notes"] = od.notes[0] + " The law gets the observer's [q, v]."
+    obs.extra["observer_options"] = {"torque_noise": od.torque_noise.tolist(), "disturbance": dist,
+                                     "disturbance_noise": (od.disturbance_noise.tolist() if dist else None)}
+    obs.extra["observer_design"] = od
+    return obs
+
+
+def retimed_observer(spec: cb.BoardSpec, plant, law, latency_s: float) -> cb.BoardSpec:
+    """The spec with its observer re-designed to predict over ``latency_s`` (the image's measured latency).
+
+    The same noise options and operating point; only the latency (the split of the last period and the
+    prediction to the landing instant) changes. A spec without an observer is returned as it is.
+    """
+    if spec.observer is None:
+        return spec
+    from dataclasses import replace as _replace
+
+    from synth import observer
+
+    od = spec.observer.extra["observer_design"]
+    new = observer.design(plant, period=od.period, latency_s=latency_s, rad_per_count=od.rad_per_count,
+                          torque_noise=od.torque_noise, disturbance=od.disturbance,
+                          disturbance_noise=od.disturbance_noise if od.disturbance else None,
+                          operating_point=od.operating_point)
+    obs = observer.law(new)
+    obs.extra.update({k: v for k, v in spec.observer.extra.items() if k != "observer"},
+                     observer_notes=new.notes[0] + " The law gets the observer's [q, v].", observer_design=new)
+    notes = tuple(obs.extra["observer_notes"] if n.startswith("Observer:") else n for n in spec.notes)
+    return _replace(spec, observer=obs, notes=notes)
 
 
 # ------------------------------------------------------------------------------------------------

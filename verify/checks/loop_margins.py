@@ -92,7 +92,8 @@ import scipy.linalg
 import scipy.optimize
 
 __all__ = ["GAIN_MARGIN_MIN_DB", "PHASE_MARGIN_MIN_DEG", "DELAY_MARGIN_OVER_LATENCY", "VelocityEstimator",
-           "LoopModel", "plant_linearization", "law_linearization", "sampled_plant", "loop_model",
+           "LoopModel", "plant_linearization", "law_linearization", "observer_linearization", "sampled_plant",
+           "loop_model",
            "disk_from_alpha", "mu_upper_bound", "margins_of_loop", "loop_margins", "design_margins", "gate"]
 
 # ------------------------------------------------------------------------------------------------
@@ -152,17 +153,25 @@ class VelocityEstimator:
     alpha, beta : float, optional
         alpha_beta: ``q_p = q̂ + T v̂; e = q - q_p; q̂ = q_p + α e; v̂ = v̂ +
         (β/T) e``; the law gets the measured q and the updated v̂.
+    observer : synth.law.Law, optional
+        observer (:mod:`synth.observer`): a multi-joint system with the
+        measured angles and the two torques the pins carried as inputs and
+        the [q, v] the law gets as output, linearized by its CasADi
+        Jacobians at each operating point (:func:`observer_linearization`).
     """
 
     kind: str = "exact"
     cutoff_hz: float | None = None
     alpha: float | None = None
     beta: float | None = None
+    observer: object = None
 
     def __post_init__(self):
-        if self.kind not in ("exact", "filtered_difference", "alpha_beta"):
-            raise ValueError(f"velocity estimator kind {self.kind!r}: use 'exact', 'filtered_difference' or "
-                             "'alpha_beta'")
+        if self.kind not in ("exact", "filtered_difference", "alpha_beta", "observer"):
+            raise ValueError(f"velocity estimator kind {self.kind!r}: use 'exact', 'filtered_difference', "
+                             "'alpha_beta' or 'observer'")
+        if (self.kind == "observer") != (self.observer is not None):
+            raise ValueError("the observer estimator needs its step (a synth.law.Law of synth.observer), and only it")
         if self.kind == "filtered_difference" and not (self.cutoff_hz and self.cutoff_hz > 0):
             raise ValueError("filtered_difference needs cutoff_hz > 0")
         if self.kind == "alpha_beta" and (self.alpha is None or self.beta is None):
@@ -173,6 +182,8 @@ class VelocityEstimator:
         """The estimator a :class:`codegen.board.BoardSpec` prints into the firmware."""
         if spec.estimator == "filtered_difference":
             return cls("filtered_difference", cutoff_hz=float(spec.cutoff_hz))
+        if spec.estimator == "observer":
+            return cls("observer", observer=spec.observer)
         return cls("alpha_beta", alpha=float(spec.alpha), beta=float(spec.beta))
 
     def matrices(self, period: float):
@@ -182,7 +193,7 @@ class VelocityEstimator:
         v̂(k-1)]; exact: no state (None: v̂ is the plant's v).
         """
         T = float(period)
-        if self.kind == "exact":
+        if self.kind in ("exact", "observer"):
             return None
         if self.kind == "filtered_difference":
             a = math.exp(-2.0 * math.pi * self.cutoff_hz * T)
@@ -205,7 +216,26 @@ class VelocityEstimator:
             out["cutoff_hz"] = float(self.cutoff_hz)
         elif self.kind == "alpha_beta":
             out.update(alpha=float(self.alpha), beta=float(self.beta))
+        elif self.kind == "observer":
+            o = self.observer.extra.get("observer", {})
+            out.update({k: o[k] for k in ("latency_s", "disturbance_state", "torque_noise_nm") if k in o})
         return out
+
+
+def observer_linearization(observer, plant, q, v, a):
+    """``(Jx, Jz, Zx, Zz)`` of the observer's step at a point of r(t): x̂ on the state, the torque holding a.
+
+    The step's CasADi Jacobians (:func:`law_linearization`) at x = [q, τ, τ, 0]
+    (measured angle on the state, both pieces of the last period at the
+    point's torque τ = M a + C v + g), z = [q, v, (0)]: the error dynamics
+    around the trajectory, as the Kalman design linearizes them.
+    """
+    n = plant.nq
+    tau = np.asarray(plant.inverse_dynamics(q, v, a), float).reshape(n)
+    x = np.concatenate([q, tau, tau, [0.0]])
+    z = np.concatenate([q, v, np.zeros(observer.nz - 2 * n)])
+    Jx, Jz, Zx, Zz, _ = law_linearization(observer, x, np.zeros(0), z)
+    return Jx, Jz, Zx, Zz
 
 
 # ------------------------------------------------------------------------------------------------
@@ -358,7 +388,7 @@ class LoopModel:
 
 
 def loop_model(A_c, B_c, Jx, Jz, Zx, Zz, *, period: float, latency_s: float,
-               estimator: VelocityEstimator) -> LoopModel:
+               estimator: VelocityEstimator, observer_jacobians=None) -> LoopModel:
     """Assemble the loop of one operating point from its linear parts.
 
     Parameters
@@ -374,9 +404,14 @@ def loop_model(A_c, B_c, Jx, Jz, Zx, Zz, *, period: float, latency_s: float,
         t_k + latency (0: at the sample; T: at the next tick).
     estimator : VelocityEstimator
         What the law gets as v.
+    observer_jacobians : tuple, optional
+        For ``estimator.kind == "observer"``: its ``(Jx, Jz, Zx, Zz)`` at this point
+        (:func:`observer_linearization`). The observer reads q(k) (with the noise),
+        w(k-2) and w(k-1) (the torques the pins carried) and its own state; the law
+        gets its output in place of [q, v].
 
     State order: plant [q, v], the delay line [w(k-1), ..., w(k-K)], the
-    estimator (per joint), the law's z.
+    estimator (per joint, or the observer's state), the law's z.
     """
     A_c, B_c = np.asarray(A_c, float), np.asarray(B_c, float)
     n = B_c.shape[1]
@@ -390,7 +425,13 @@ def loop_model(A_c, B_c, Jx, Jz, Zx, Zz, *, period: float, latency_s: float,
     K = m + (1 if f > 0 else 0)  # delay-line length: w(k-1) ... w(k-K)
     est = estimator.matrices(period)
     ne = 0 if est is None else est[0].shape[0]
-    sizes = {"plant": nx, "delay": K * n, "estimator": ne * n, "law": nz}
+    obs = None
+    if estimator.kind == "observer":
+        if observer_jacobians is None:
+            raise ValueError("the observer estimator needs its Jacobians at the point (observer_linearization)")
+        obs = [np.asarray(m_, float) for m_ in observer_jacobians]
+        K = max(K, 2)  # the observer reads w(k-1) and w(k-2)
+    sizes = {"plant": nx, "delay": K * n, "estimator": (obs[3].shape[0] if obs is not None else ne * n), "law": nz}
     blocks, at = {}, 0
     for name, size in sizes.items():
         blocks[name] = slice(at, at + size)
@@ -422,7 +463,23 @@ def loop_model(A_c, B_c, Jx, Jz, Zx, Zz, *, period: float, latency_s: float,
     Hn = np.zeros((2 * n, n))
     H[:n, P.start:P.start + n] = np.eye(n)
     Hn[:n] = np.eye(n)
-    if est is None:
+    if obs is not None:
+        oJx, oJz, oZx, oZz = obs
+        q_in, a_in, b_in = slice(0, n), slice(n, 2 * n), slice(2 * n, 3 * n)  # x = [q_meas, tau_a, tau_b, first]
+        Pq = slice(P.start, P.start + n)
+        A[E, E] = oZz
+        A[E, Pq] += oZx[:, q_in]
+        A[E, delay_slot(2)] += oZx[:, a_in]
+        A[E, delay_slot(1)] += oZx[:, b_in]
+        Bn[E] = oZx[:, q_in]
+        H[:] = 0.0
+        Hn[:] = 0.0
+        H[:, E] = oJz
+        H[:, Pq] = oJx[:, q_in]
+        H[:, delay_slot(2)] += oJx[:, a_in]
+        H[:, delay_slot(1)] += oJx[:, b_in]
+        Hn[:] = oJx[:, q_in]
+    elif est is None:
         H[n:, P.start + n:P.start + 2 * n] = np.eye(n)
     else:
         Ae, Be, Ce, De = est
@@ -744,7 +801,9 @@ def loop_margins(plant, law, reference, *, latency_s: float, estimator: Velocity
         zt = law.z0 if z is None else (z(t) if callable(z) else z)
         A_c, B_c = plant_linearization(plant, q, v, a)
         Jx, Jz, Zx, Zz, _ = law_linearization(law, np.concatenate([q, v]), r, zt)
-        loop = loop_model(A_c, B_c, Jx, Jz, Zx, Zz, period=law.period, latency_s=latency_s, estimator=estimator)
+        oj = observer_linearization(estimator.observer, plant, q, v, a) if estimator.kind == "observer" else None
+        loop = loop_model(A_c, B_c, Jx, Jz, Zx, Zz, period=law.period, latency_s=latency_s, estimator=estimator,
+                          observer_jacobians=oj)
         m = margins_of_loop(loop, names)
         m["t_s"] = t
         if rad_per_count is not None and m["stable"]:

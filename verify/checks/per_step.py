@@ -329,3 +329,43 @@ def processor_in_the_loop(target, traj: Trajectory, *, u_scale: float, max_sampl
             "instructions_mean": float(np.mean(counts)) if n else 0.0,
             "instructions_max": int(max(counts, default=0)), "instructions_counted_samples": len(counts)}
 
+
+
+def observer_inputs(counts, tau_applied, measure) -> np.ndarray:
+    """The board observer's inputs at every sample of a measured-loop run: rows [q_meas, τ_a, τ_b, first].
+
+    Parameters
+    ----------
+    counts : (N, n) array
+        The ADC counts the board read (``FirmwareController.log["counts"]``).
+    tau_applied : (N, n) array
+        The torque the pins were given at each sample (``log["tau_cmd"]``): the board's τ_b at
+        sample k is the one of k - 1, its τ_a the one of k - 2 (zero before the first write).
+    measure : callable
+        counts -> (q, status): the board's own calibration (``HostBoard.measure``), so that q is the
+        float32 angle the C observer read.
+    """
+    counts = np.asarray(counts)
+    tau = np.asarray(tau_applied, float)
+    N, n = tau.shape
+    X = np.zeros((N, 3 * n + 1))
+    for k in range(N):
+        X[k, :n] = measure(counts[k])[0]
+    X[1:, 2 * n:3 * n] = tau[:-1]
+    X[2:, n:2 * n] = tau[:-2]
+    X[0, 3 * n] = 1.0
+    return X
+
+
+def observer_per_step(observer, X, observer_c, *, period: float, max_samples: int | None = None) -> dict:
+    """The board's generated observer against its numpy twin from identical inputs, sample by sample.
+
+    :func:`per_step_comparison` on the observer's step (a :class:`synth.law.Law` of
+    :mod:`synth.observer`): its x rows ``X`` (:func:`observer_inputs`), no r, its state z recomputed
+    by the twin, each output difference judged against the printed observer's float32 bound.
+    """
+    from types import SimpleNamespace
+
+    X = np.asarray(X, float)
+    run = SimpleNamespace(t=np.arange(len(X)) * period, y=X, r=np.zeros((len(X), 0)))
+    return per_step_comparison(observer, run, observer_c, max_samples=max_samples)

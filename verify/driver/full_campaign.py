@@ -37,7 +37,7 @@ def full_campaign(design_path, out_root, *, client, runs: int | None = None, wit
     """
     import codegen
 
-    from .stages import VerificationFailed, _json_safe, board_of, board_timing, prepare
+    from .stages import VerificationFailed, _json_safe, board_of, prepare, timed_board
     from ..reporting.report import campaign_lines, checks_lines, plot_campaign, scope_lines, verification_scope
 
     st = prepare(design_path)
@@ -52,7 +52,9 @@ def full_campaign(design_path, out_root, *, client, runs: int | None = None, wit
         art = codegen.emit(st.law, tmp / "code", prefix=st.cfg["codegen"]["prefix"], target=spec is not None,
                            board=spec)
         if spec is not None:
-            spec = board_timing(art, spec, st=st)[0]
+            emit = lambda s: codegen.emit(st.law, tmp / "code", prefix=st.cfg["codegen"]["prefix"],  # noqa: E731
+                                          target=True, board=s)
+            art, spec = timed_board(st, art, spec, emit=emit)[:2]
         out = stage(st, art, spec, short=False, client=client, runs=runs)
         failed = [c for c in out.checks if not c.passed]
         scope = verification_scope(command=command, run_s=None, design_run_s=None, campaign=out.metrics,

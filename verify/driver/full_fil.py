@@ -35,7 +35,9 @@ def main(argv=None) -> int:
         with tempfile.TemporaryDirectory() as tmp:
             art = codegen.emit(st.law, tmp, prefix=st.cfg["codegen"]["prefix"],
                                target=st.cfg["codegen"].get("target", True), board=spec)
-            spec = stages.board_timing(art, spec, st=st)[0]  # the latency the image writes its duty at
+            emit = lambda s: codegen.emit(st.law, tmp, prefix=st.cfg["codegen"]["prefix"],  # noqa: E731
+                                          target=st.cfg["codegen"].get("target", True), board=s)
+            art, spec = stages.timed_board(st, art, spec, emit=emit)[:2]  # the latency the image writes its duty at
             m, checks, _ = gate(st, art, spec, window_s=args.duration)
         if isinstance(m, str):
             print(f"== {path}: {m}", flush=True)

@@ -53,14 +53,14 @@ from ..loops import divergence, plant_sim, progress
 from ..checks import golden, readiness, tolerances
 from ..loops.closed_loop import STATUS_OUTSIDE_CERTIFICATE, simulate
 from ..loops.controllers import FirmwareController, NumpyController
-from ..checks.per_step import (certificate_comparison, host_certificate, host_step_from_state, per_step_comparison,
-                               processor_in_the_loop)
+from ..checks.per_step import (certificate_comparison, host_certificate, host_step_from_state, observer_inputs,
+                               observer_per_step, per_step_comparison, processor_in_the_loop)
 from ..loops.numpy_runs import load_numpy_run, numpy_run_key, process_alive, store_numpy_run
 from ..checks.metrics import trajectory_agreement, tracking_metrics
 from ..reporting.report import plot_campaign, plot_firmware_loop, plot_measured_loop, plot_tracking, write_report
 from ..scenarios import Check, Compared, scenario_module
 from .stages import (MAX_RUN_SAMPLES, Stages, VerificationFailed, _json_safe, board_margins, board_of, board_timing,  # noqa: F401
-                     firmware_budget, prepare, prepare_config)
+                     firmware_budget, prepare, prepare_config, timed_board)
 
 
 #: two designs' periods are one rate when they agree to round-off of 1 / rate_hz
@@ -298,8 +298,12 @@ def measured_loop(st: Stages, art, spec, traj_c) -> tuple:
     own = [_prefixed(c, "measured_loop") for c in own]
     n = spec.nq
     xb = np.asarray(ctrl.log["x_board"])
-    v_err = xb[:, n:] - traj.x[:-1, n:2 * n]
-    q_err = xb[:, :n] - traj.x[:-1, :n]
+    # what the law got against the state it stood for: an observer's is the state when the torque lands,
+    # a lead of L into the period (the plant's state there interpolated between the samples)
+    lead = 0.0 if spec.observer is None else spec.observer.extra["observer_design"].latency_s / spec.period
+    x_at = traj.x[:-1] + lead * (traj.x[1:] - traj.x[:-1])
+    v_err = xb[:, n:] - x_at[:, n:2 * n]
+    q_err = xb[:, :n] - x_at[:, :n]
     ideal = tracking_metrics(traj_c, sc.output_names)
     measured = tracking_metrics(traj, sc.output_names)
     metrics = {
@@ -320,8 +324,27 @@ def measured_loop(st: Stages, art, spec, traj_c) -> tuple:
         "scenario": scen,  # the experiment's figures of the measured run (those its checks read)
         "checks": [c.as_dict() for c in checks + own],
     }
+    if spec.observer is not None:  # the observer's C against its twin: generated code, gated as the law's is
+        obs, obs_check = observer_gate(spec, art, hb, ctrl.log, first)
+        metrics["observer"] = obs
+        checks.append(obs_check)
     # the loop's own checks are board readiness (verify.checks.readiness), which decides whether they gate
     return metrics, checks, traj
+
+
+def observer_gate(spec, art, hb, log, first_off) -> tuple[dict, Check]:
+    """``observer_per_step``: the board's observer C vs its numpy twin over the measured loop's samples."""
+    n_on = len(log["counts"]) if first_off is None else first_off["sample"]
+    X = observer_inputs(np.asarray(log["counts"])[:n_on], np.asarray(log["tau_cmd"])[:n_on], hb.measure)
+    m = observer_per_step(spec.observer, X, host_step_from_state(HostController(art, part="observer")),
+                          period=spec.period)
+    m.pop("u_err")
+    b = m["bound"]
+    m["design"] = spec.observer.extra["observer"]
+    return m, Check("observer_per_step", bool(m["pass"]),
+                    f"the board's observer (C) vs its numpy twin (Pinocchio's ABA) from identical inputs over "
+                    f"{m['samples']} samples of the measured loop: max |dx| = {m['max_abs_u']:.3g} (worst "
+                    f"{b['max_ratio']:.3g} of its float32 bound, verify.checks.step_bound; must be <= 1)")
 
 
 def build_scope(st: Stages, campaign: dict, command: str) -> dict:
@@ -458,7 +481,10 @@ def _build(design_path, out_root, stage: list, *, duration, update_golden, with_
         stage[0] = "measured loop"
         if spec is not None:
             # the loops of the board see the torque when the board writes it (output latency)
-            spec, latency, budget, budget_checks = board_timing(art, spec, traj_c)
+            art, spec, latency, budget, budget_checks = timed_board(
+                st, art, spec, traj_c, emit=lambda s: codegen.emit(law, tmp, prefix=cfg["codegen"]["prefix"],
+                                                                   target=cfg["codegen"].get("target", True),
+                                                                   board=s))
             measured, measured_checks, traj_m = measured_loop(st, art, spec, traj_c)
             measured["output_latency"] = latency
             checks += measured_checks

@@ -231,6 +231,18 @@ def _json_safe(obj):
 #: where a build keeps its numpy run for the design files that compare with it (under the output root)
 
 
+def _disturbance_rms(scenario) -> np.ndarray | None:
+    """RMS per joint of the experiment's disturbance torque over its duration (None without one)."""
+    sim = scenario.simulator
+    if not hasattr(sim, "disturbance_samples"):
+        return None
+    t = np.arange(scenario.n_steps()) * sim.period
+    w = np.asarray(sim.disturbance_samples(t), float)
+    if w.size == 0 or not np.any(w):
+        return None
+    return np.sqrt(np.mean(w.reshape(len(t), -1) ** 2, axis=0))
+
+
 def board_of(st: Stages):
     """``(BoardSpec, None)`` of a robot design from its ``[board]`` table, or ``(None, why not)``.
 
@@ -248,7 +260,8 @@ def board_of(st: Stages):
     ref = st.reference
     source = ref if (ref is not None and sc.reference == ref.r) else sc.reference
     try:
-        return board_mod.board_spec(table, st.plant, st.law, reference=source, duration=sc.duration), None
+        return board_mod.board_spec(table, st.plant, st.law, reference=source, duration=sc.duration,
+                                    disturbance_rms=_disturbance_rms(sc)), None
     except OptionError as exc:
         raise _in(st.path, "board", exc) from None
 
@@ -322,6 +335,41 @@ def board_timing(art, spec, traj_c=None, *, st: Stages | None = None):
     if latency["latency_cycles"] is None:  # no cycle count: the loops run with the duty a full period late
         return replace(spec, output_timing="next_tick", latency_s=None), latency, budget, checks
     return replace(spec, latency_s=latency["latency_s"]), latency, budget, checks
+
+
+def timed_board(st: Stages, art, spec, traj_c=None, *, emit):
+    """:func:`board_timing`, with a board's observer re-designed at the latency the image has.
+
+    The observer predicts to the instant the torque lands (:mod:`synth.observer`): for
+    ``end_of_step`` that is the image's own latency, known only from its cycle count. When it differs
+    from the one the observer was printed with, the observer is re-designed at it
+    (:func:`verify.board.table.retimed_observer`) and the image emitted again (``emit(spec) ->
+    Artifacts``: the same law and board code, other constants in the observer), whose timing is then
+    read anew. A board whose loops run with the duty a full period late (``next_tick``, or no cycle
+    count) gets an observer that predicts a full period.
+
+    Returns
+    -------
+    (Artifacts, BoardSpec, dict, dict, list)
+        The image, its spec with the latency, the latency, the budget and the budget's checks.
+    """
+    timed, latency, budget, checks = board_timing(art, spec, traj_c, st=st)
+    if timed.observer is None:
+        return art, timed, latency, budget, checks
+    want = timed.period if timed.output_timing == "next_tick" else latency["latency_s"]
+    have = timed.observer.extra["observer_design"].latency_s
+    if abs(want - have) <= OBSERVER_LATENCY_RTOL * timed.period:
+        return art, timed, latency, budget, checks
+    spec = board_mod.retimed_observer(replace(spec, output_timing=timed.output_timing), st.plant, st.law, want)
+    art = emit(spec)
+    timed, latency, budget, checks = board_timing(art, spec, traj_c, st=st)
+    latency = dict(latency, observer_latency_s=want)
+    return art, timed, latency, budget, checks
+
+
+#: the observer's prediction horizon and the image's latency agree when within this fraction of the
+#: period (ours: a millionth of T is ~10 ns at 100 Hz, a twelfth of a cycle)
+OBSERVER_LATENCY_RTOL = 1e-6
 
 
 def board_margins(st: Stages, spec, latency: dict) -> dict:
