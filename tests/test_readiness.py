@@ -105,7 +105,7 @@ def test_a_failed_measured_loop_names_the_boards_limit():
     assert "joint 'shoulder''s 20 at full duty (97.5 %" in text and "[reference]" in text
     m = _resolved(_measured(ratios=(1.0, 400.0), rms=(0.01, 0.02)), act=(20.0, 1.0), rms_u=(5.0, 0.1))
     text = "; ".join(readiness.assess(measured=m, fil=FIL_OK, campaign=CAMPAIGN_OK)["reasons"])
-    assert "resolves joint 'finger' to 0.00192 rad" in text and "cutoff_hz" in text
+    assert "resolves joint 'finger' to 0.00192 rad" in text and "synth-build --tune" in text
 
 
 def test_no_board_or_no_image_is_not_applicable():

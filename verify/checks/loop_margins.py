@@ -864,15 +864,15 @@ def design_margins(st, spec, *, latency_s: float | None = None, estimator: Veloc
 # ------------------------------------------------------------------------------------------------
 # The gate
 
-#: what a failed margin asks of the design: the loop it judges is the law linearised with the board's velocity
-#: estimate, output latency and zero-order hold, so either side can give the margin back
-MARGINS_FIX = ("to fix: slow the law's loop ([law.options]: its bandwidth, poles or gains) or speed the board's "
-               "velocity estimate ([board] cutoff_hz, or estimator = \"alpha_beta\")")
+#: what a failed margin says when no measured advice is at hand (a caller without the design): the loop it judges
+#: is the law linearised with the board's estimator, output latency and zero-order hold; the build itself
+#: names the knobs it measured to help instead (verify.driver.advice)
+MARGINS_FIX = "synth-build --tune searches the law's options and the board's estimator against this gate"
 
 
 def gate(margins: dict, *, min_gain_db: float = GAIN_MARGIN_MIN_DB, min_phase_deg: float = PHASE_MARGIN_MIN_DEG,
          delay_over_latency: float = DELAY_MARGIN_OVER_LATENCY, min_delay_s: float = 0.0,
-         multiloop: bool = True) -> tuple[bool, str]:
+         multiloop: bool = True, fix: str | None = MARGINS_FIX) -> tuple[bool, str]:
     """Pass or fail margins (:func:`loop_margins`) against stated minimums, with the worst joint and figure.
 
     Passes when the loop is stable at every point and, per joint (and for
@@ -881,12 +881,17 @@ def gate(margins: dict, *, min_gain_db: float = GAIN_MARGIN_MIN_DB, min_phase_de
     ``min_phase_deg`` and the delay margin more than ``delay_over_latency``
     times the latency (and at least ``min_delay_s``).
 
+    fix : str or None
+        What a failed gate's message ends with (None: nothing; the driver then adds the advice it measured,
+        :mod:`verify.driver.advice`).
+
     Returns
     -------
     passed : bool
     message : str
         The worst joint's figures and the first minimum missed.
     """
+    tail = "" if fix is None else "; " + fix
     lat = float(margins["latency_s"])
     need_delay = max(delay_over_latency * lat, float(min_delay_s))
     per = margins["per_joint"]
@@ -902,7 +907,7 @@ def gate(margins: dict, *, min_gain_db: float = GAIN_MARGIN_MIN_DB, min_phase_de
     if not margins["stable"]:
         bad = [p["t_s"] for p in margins["points"] if not p["stable"]]
         return False, (f"the linearized loop is unstable (spectral radius {float(margins['spectral_radius']):.6g}) "
-                       f"at t = {', '.join(f'{t:.3g}' for t in bad)} s; " + head + "; " + MARGINS_FIX)
+                       f"at t = {', '.join(f'{t:.3g}' for t in bad)} s; " + head + tail)
     misses = []
     items = [(f"joint {nm}", per[nm]) for nm in per] + ([("all joints at once", ml)] if multiloop else [])
     for label, rec in items:
@@ -916,5 +921,5 @@ def gate(margins: dict, *, min_gain_db: float = GAIN_MARGIN_MIN_DB, min_phase_de
             misses.append(f"{label}: delay margin {float(rec['delay_margin_s']) * 1e3:.4g} ms <= "
                           f"{need_delay * 1e3:.4g} ms ({delay_over_latency:g} x the latency)")
     if misses:
-        return False, "; ".join(misses) + ". " + head + "; " + MARGINS_FIX
+        return False, "; ".join(misses) + ". " + head + tail
     return True, head

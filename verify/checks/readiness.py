@@ -132,16 +132,16 @@ def resolution_limit(measured: dict, joint: str, *, saturated: bool = False) -> 
                 "limit, is often a placeholder)")
     return (f"; the board resolves joint '{joint}' to {res['rad_per_count'][j]:.3g} rad or m per count and "
             f"{step:.3g} per PWM count, and its velocity estimate is off by {res['velocity_noise_rms'][j]:.3g} RMS: "
-            "slow the law ([law.options]) or the estimator ([board] cutoff_hz, or estimator = \"alpha_beta\"), "
-            "or widen the calibrated span ([board] counts_at_min, counts_at_max)")
+            "synth-build --tune searches the board's estimator and the law's options against this gate")
 
 
 def _gate(name: str, passed: bool, figure: str, applies: bool = True) -> dict:
     return {"name": name, "applies": applies, "pass": bool(passed) if applies else None, "figure": figure}
 
 
-def measured_loop_bounds(measured: dict) -> list:
-    """The two bounds of ours on the measured loop (module docstring), as gates."""
+def measured_loop_bounds(measured: dict, *, max_saturated_share: float = MAX_SATURATED_SHARE,
+                         max_error_ratio: float = MAX_ERROR_RATIO_TO_IDEAL) -> list:
+    """The two bounds on the measured loop (module docstring; the design file's ``[board.requirements]``), as gates."""
     t = measured["tracking"]
     share = t["saturated_samples"] / max(t["samples"], 1)
     ratios = np.asarray(measured["rms_error_ratio_to_ideal"], dtype=float)
@@ -157,7 +157,7 @@ def measured_loop_bounds(measured: dict) -> list:
     # judged where the measured error is above the ADC's resolution; an ideal error of 0 gives no ratio
     judged = np.where(rms > RATIO_FLOOR, against, 0.0)
     worst = int(np.argmax(judged)) if judged.size else 0
-    saturated_ok = share <= MAX_SATURATED_SHARE
+    saturated_ok = share <= max_saturated_share
     why_saturated = ""
     if not saturated_ok and measured.get("resolution"):
         # the joint the ideal-state loop loads most, relative to its actuator
@@ -166,20 +166,21 @@ def measured_loop_bounds(measured: dict) -> list:
         why_saturated = resolution_limit(measured, res["joints"][int(np.argmax(loads))], saturated=True)
     out = [_gate("measured_loop: saturation", saturated_ok,
                  f"{t['saturated_samples']} of {t['samples']} samples saturated ({100 * share:.3g} %, at most "
-                 f"{100 * MAX_SATURATED_SHARE:g} %)" + why_saturated)]
+                 f"{100 * max_saturated_share:g} %)" + why_saturated)]
     if judged.size:
-        error_ok = bool(np.all(judged <= MAX_ERROR_RATIO_TO_IDEAL))
+        error_ok = bool(np.all(judged <= max_error_ratio))
         joint = _joint_of(names[worst])
         out.append(_gate("measured_loop: error against the ideal state", error_ok,
                          f"RMS error {rms[worst]:.3g} on {names[worst]}, {float(judged[worst]):.3g} x the "
                          f"ideal-state loop's {ideal[worst]:.3g} and one count's quantization noise "
-                         f"{quant[worst]:.3g} in quadrature (at most {MAX_ERROR_RATIO_TO_IDEAL:g} x; outputs below "
+                         f"{quant[worst]:.3g} in quadrature (at most {max_error_ratio:g} x; outputs below "
                          f"{RATIO_FLOOR:g} not judged)"
                          + ("" if error_ok else resolution_limit(measured, joint))))
     return out
 
 
-def assess(*, measured: dict, fil, campaign: dict, margins: dict | None = None, latency: dict | None = None) -> dict:
+def assess(*, measured: dict, fil, campaign: dict, margins: dict | None = None, latency: dict | None = None,
+           requirements=None) -> dict:
     """Every gate of board readiness and the verdict.
 
     Parameters
@@ -194,6 +195,8 @@ def assess(*, measured: dict, fil, campaign: dict, margins: dict | None = None, 
         The loop margins and their gate (``{"pass": bool, "text": str, ...}``).
     latency : dict, optional
         :func:`verify.board.table.output_latency`.
+    requirements : verify.checks.requirements.Requirements, optional
+        The values the measured loop's bounds judge by (default: the defaults).
 
     Returns
     -------
@@ -210,7 +213,9 @@ def assess(*, measured: dict, fil, campaign: dict, margins: dict | None = None, 
                 "reasons": [], "latency": latency}
     gates = [_gate(c["name"], c["pass"], c["figures"]) for c in measured.get("checks", [])
              if c["name"] != "board_reference"]
-    gates += measured_loop_bounds(measured)
+    req = {} if requirements is None else {"max_saturated_share": requirements.saturated_share,
+                                           "max_error_ratio": requirements.error_ratio}
+    gates += measured_loop_bounds(measured, **req)
     gates.append(_gate("firmware_in_the_loop", fil.get("pass"),
                        "the image in the emulated TM4C1294 against the plant: " +
                        ("passed" if fil.get("pass") else "; ".join(fil.get("failures", [])) or "failed")))
@@ -224,7 +229,9 @@ def assess(*, measured: dict, fil, campaign: dict, margins: dict | None = None, 
         gates.append(_gate("loop margins", margins.get("pass"), margins.get("text", "")))
     failed = [g for g in gates if g["applies"] and not g["pass"]]
     return {"applies": True, "ready": not failed, "gates": gates,
-            "reasons": [f"{g['name']}: {g['figure']}" for g in failed], "latency": latency}
+            "reasons": [f"{g['name']}: {g['figure']}" for g in failed], "latency": latency,
+            "requirements": None if requirements is None else requirements.summary(),
+            "requirement_lines": [] if requirements is None else requirements.lines()}
 
 
 def campaign_failure_text(campaign: dict) -> str:
@@ -245,6 +252,7 @@ def verdict_lines(readiness: dict) -> list:
     if lat:
         lines.append(f"- output latency: {1e3 * lat['latency_s']:.4g} ms = {100 * lat['share_of_period']:.3g} % "
                      f"of the period (`output_timing = \"{lat['output_timing']}\"`: {lat['source']})")
+    lines += readiness.get("requirement_lines", [])
     for g in readiness["gates"]:
         state = "not applicable" if not g["applies"] else ("pass" if g["pass"] else "**FAIL**")
         lines.append(f"- {g['name']}: {state}: {g['figure']}")

@@ -10,6 +10,8 @@ A design file (``designs/<name>.toml``) declares one experiment::
     [scenario]   kind = "...", ...                      # verify.scenarios.SCENARIOS
     [codegen]    prefix = "...", target = true
     [board]      sensors, drivers, estimator, pins (verify.board.table)        # optional: the rig
+    [board.requirements]  what the board's gates judge by (verify.checks.requirements)  # optional
+    [tune]       what synth-build --tune searches (verify.driver.tune)          # optional
     [campaign]   runs, spreads, noise, seed (verify.campaigns.campaign)             # optional: drawn plants
     [[variants]] name = "...", paper = {...}, law.options = {...}   # rows of a paper's table
     [variant_grid] name = "...", "law.options.n_preview" = [1, 10]  # optional grid over the rows
@@ -40,7 +42,7 @@ class DesignFileError(ValueError):
 #: allowed keys of each table of a design file (the option tables are open: their schemas check them)
 KEYS = {
     "": ("title", "compare_with", "plant", "reference", "law", "scenario", "codegen", "board", "campaign",
-         "variants", "variant_grid"),
+         "variants", "variant_grid", "tune"),
     "plant": ("robot", "urdf", "options"),
     "law": ("family", "rate_hz", "options"),
     "codegen": ("prefix", "target"),

@@ -73,6 +73,10 @@ def render() -> str:
 
     lines += ["## The rig: `[board]`", ""]
     lines += _section("`[board]`", "`verify.board.table.BOARD_OPTIONS` (defaults: seed 003's rig)", BOARD_OPTIONS)
+    from ..checks.requirements import REQUIREMENT_OPTIONS
+
+    lines += _section("`[board.requirements]`", "`verify.checks.requirements.REQUIREMENT_OPTIONS` (what the board's "
+                      "gates judge by)", REQUIREMENT_OPTIONS)
     from ..campaigns.campaign import OPTIONS as CAMPAIGN_OPTIONS
 
     lines += ["## Robustness campaigns: `[campaign]`", ""]

@@ -48,7 +48,7 @@ from synth.options import OptionError
 
 from ..board import table as board_mod, firmware_loop
 from ..campaigns import campaign as campaign_mod
-from . import design_file
+from . import advice, design_file
 from ..loops import divergence, plant_sim, progress
 from ..checks import golden, readiness, tolerances
 from ..loops.closed_loop import STATUS_OUTSIDE_CERTIFICATE, simulate
@@ -60,7 +60,7 @@ from ..checks.metrics import trajectory_agreement, tracking_metrics
 from ..reporting.report import plot_campaign, plot_firmware_loop, plot_measured_loop, plot_tracking, write_report
 from ..scenarios import Check, Compared, scenario_module
 from .stages import (MAX_RUN_SAMPLES, Stages, VerificationFailed, _json_safe, board_margins, board_of, board_timing,  # noqa: F401
-                     firmware_budget, prepare, prepare_config, timed_board)
+                     board_requirements, firmware_budget, prepare, prepare_config, timed_board)
 
 
 #: two designs' periods are one rate when they agree to round-off of 1 / rate_hz
@@ -389,7 +389,8 @@ def _install(tmp: Path, final: Path) -> None:
 
 
 def build(design_path, out_root="build", *, duration: float | None = None, update_golden: bool = False,
-          with_plots: bool = True, check_golden: bool = True, command: str | None = None) -> Path:
+          with_plots: bool = True, check_golden: bool = True, command: str | None = None,
+          cfg: dict | None = None, name: str | None = None) -> Path:
     """Build one design into ``out_root/<name>/`` and return that folder.
 
     Parameters
@@ -412,6 +413,12 @@ def build(design_path, out_root="build", *, duration: float | None = None, updat
     command : str, optional
         The command that asked for this build, named at the top of its
         report (default: this call, ``verify.driver.pipeline.build(...)``).
+    cfg : dict, optional
+        Build this configuration instead of the file's (a tuning candidate:
+        :mod:`verify.driver.tune`); relative paths still resolve against
+        ``design_path``'s folder.
+    name : str, optional
+        With ``cfg``: the build folder's name (default: the file's stem).
 
     Raises
     ------
@@ -426,15 +433,16 @@ def build(design_path, out_root="build", *, duration: float | None = None, updat
     stage = ["prepare: plant, reference, design, law, scenario"]  # what the build is doing, for BuildFailed
     try:
         return _build(design_path, out_root, stage, duration=duration, update_golden=update_golden,
-                      with_plots=with_plots, check_golden=check_golden, command=command)
+                      with_plots=with_plots, check_golden=check_golden, command=command, cfg=cfg, name=name)
     except NUMERIC_ERRORS as exc:  # numbers a stage could not handle: name the design, the stage and the cause
         raise BuildFailed(design_path, stage[0], exc) from exc
 
 
 def _build(design_path, out_root, stage: list, *, duration, update_golden, with_plots, check_golden,
-           command) -> Path:
+           command, cfg=None, name=None) -> Path:
     """:func:`build`'s stages; ``stage[0]`` says which one runs."""
-    st = prepare(design_path, duration=duration)
+    st = (prepare(design_path, duration=duration) if cfg is None else
+          prepare_config(design_file.validate(cfg, design_path), design_path, duration=duration, name=name))
     cfg, name, design, law, scenario = st.cfg, st.name, st.design, st.law, st.scenario
     out_root = Path(out_root)
     out_root.mkdir(parents=True, exist_ok=True)
@@ -489,6 +497,10 @@ def _build(design_path, out_root, stage: list, *, duration, update_golden, with_
             measured["output_latency"] = latency
             checks += measured_checks
             margins = board_margins(st, spec, latency)
+            if not margins.get("gate", {}).get("pass", True) and "score" in margins:
+                # what to change: the knobs one step away that were measured to help (verify.driver.advice)
+                margins["gate"]["text"] += "; " + advice.margin_advice(st, spec, base_score=margins["score"],
+                                                                        exact_score=margins["exact_state"]["score"])
         else:
             latency, margins = None, {"applies": False, "reason": no_board}
             budget, budget_checks = firmware_budget(art, None, traj_c)
@@ -508,7 +520,8 @@ def _build(design_path, out_root, stage: list, *, duration, update_golden, with_
         checks += camp.checks
         # board readiness: the image ships only when the loop that runs on the board passes
         ready = readiness.assess(measured=measured, fil=fil, campaign=camp.metrics, latency=latency,
-                                 margins=margins.get("gate"))
+                                 margins=margins.get("gate"),
+                                 requirements=board_requirements(st) if spec is not None else None)
         if ready["applies"]:
             ready_check = Check("board readiness", ready["ready"],
                                 "ready to flash" if ready["ready"] else "not ready to flash: " + "; ".join(
@@ -684,6 +697,9 @@ def main(argv=None) -> int:
     parser.add_argument("--command", default=None,
                         help="the command named in summary.md and each report as the one that wrote them "
                              "(default: this command line; `make synth` passes its own name)")
+    parser.add_argument("--tune", action="store_true",
+                        help="search the options the design is free to choose against the board's gates (its [tune] "
+                             "table; verify.driver.tune), build the chosen candidate and write tuned.toml beside it")
     parser.add_argument("--cache-dir", type=Path, default=None,
                         help=f"where compiled plant integrators are kept (default: ${plant_sim.CACHE_ENV}, else "
                              "the user cache folder: $XDG_CACHE_HOME/synth-toolchain or ~/.cache/synth-toolchain)")
@@ -704,7 +720,25 @@ def main(argv=None) -> int:
         if not ok:
             failures[str(design)] = line
 
-    if args.jobs == 1 or len(args.designs) == 1:
+    if args.tune:
+        from . import tune
+
+        for d in args.designs:
+            print(f"tuning {d} ...", flush=True)
+            try:
+                res = tune.run(d, args.out, build=build, command=command, with_plots=args.plots,
+                               duration=args.duration)
+            except Exception as exc:  # report every design, then fail
+                report(d, False, f"FAILED {d}: {type(exc).__name__}: {exc}")
+                continue
+            ok = res["chosen"] is not None and not str(res["build"]).startswith("failed")
+            n_ready = sum(1 for c in res["candidates"] if c["ready"])
+            report(d, ok, f"   -> {res['build']}: " + (f"ready with {res['chosen'] or 'the design as it stands'} "
+                                                        f"({res['tuned_toml']})" if ok else
+                                                        "no candidate ready to flash")
+                   + f"; {len(res['candidates'])} candidates, {sum(c['built'] for c in res['candidates'])} built, "
+                     f"{n_ready} ready, {res['seconds']:.0f} s")
+    elif args.jobs == 1 or len(args.designs) == 1:
         for d in args.designs:
             print(f"building {d} ...", flush=True)
             report(*_build_one(d, args.out, args.duration, args.update_golden, args.plots, args.check_golden,

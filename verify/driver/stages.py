@@ -251,6 +251,7 @@ def board_of(st: Stages):
     closed form if it has one), the scenario's r(t) tabulated otherwise.
     """
     table = dict(st.cfg.get("board", {}))
+    table.pop("requirements", None)  # the gates' (board_requirements), not the board layer's
     why = board_mod.applies(st.plant, st.law)
     if why is not None:
         if table:
@@ -372,6 +373,16 @@ def timed_board(st: Stages, art, spec, traj_c=None, *, emit):
 OBSERVER_LATENCY_RTOL = 1e-6
 
 
+def board_requirements(st: Stages):
+    """The design file's ``[board.requirements]`` (:func:`verify.checks.requirements.requirements`)."""
+    from ..checks.requirements import requirements
+
+    try:
+        return requirements(st.cfg.get("board", {}).get("requirements"))
+    except OptionError as exc:
+        raise _in(st.path, "board.requirements", exc) from None
+
+
 def board_margins(st: Stages, spec, latency: dict) -> dict:
     """Disk and delay margins of the board's sampled-data loop at build time, and their gate.
 
@@ -387,7 +398,16 @@ def board_margins(st: Stages, spec, latency: dict) -> dict:
         m = loop_margins.design_margins(st, spec, latency_s=latency["latency_s"])
     except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
         return {"applies": True, "gate": {"pass": False, "text": f"the loop could not be linearized: {exc}"}}
-    ok, text = loop_margins.gate(m)
+    req = board_requirements(st)
+    ok, text = loop_margins.gate(m, min_gain_db=req.gain_margin_db, min_phase_deg=req.phase_margin_deg,
+                                 delay_over_latency=req.delay_over_latency, multiloop=req.multiloop, fix=None)
+    if not ok:  # the figures the advice is judged from (verify.driver.advice, in the pipeline)
+        from ..checks.requirements import margin_slack as score
+
+        exact = loop_margins.design_margins(st, spec, latency_s=0.0,
+                                            estimator=loop_margins.VelocityEstimator("exact"))
+        m["score"] = score(m, req)
+        m["exact_state"] = {"multiloop": exact["multiloop"], "stable": exact["stable"], "score": score(exact, req)}
     m["applies"] = True
     m["gate"] = {"pass": bool(ok), "text": text}
     return m

@@ -1,0 +1,85 @@
+"""verify.driver.tune: a mistuned design tuned to a ready build, the same seed the same search, the TOML it writes."""
+
+import json
+import tomllib
+from pathlib import Path
+
+import pytest
+
+from verify.driver import design_file, search, stages, toml_out, tune
+from verify.driver.pipeline import build
+
+DESIGNS = Path(__file__).resolve().parent.parent / "designs"
+
+
+def _mistuned(tmp_path):
+    """arm2_pdff with the filtered difference cut at the default rate/20 = 50 Hz (its own comment: +-3.7 dB,
+    below the gate's +-6 dB), a small search budget, and no comparisons or variants."""
+    text = (DESIGNS / "arm2_pdff.toml").read_text().replace("cutoff_hz = 150.0", "cutoff_hz = 50.0")
+    text += "\n[tune]\nlinear_candidates = 10\nbuilds = 2\nminutes = 5.0\nseed = 3\n"
+    path = tmp_path / "arm2_mistuned.toml"
+    path.write_text(text)
+    return path
+
+
+def test_the_same_seed_gives_the_same_search(tmp_path):
+    path = _mistuned(tmp_path)
+    st = stages.prepare(path)
+    spec, _ = stages.board_of(st)
+    wide = dict(st.cfg["tune"], linear_candidates=200)  # past the structured candidates: the seeded sample
+    a = search.candidates(st, wide, spec)
+    b = search.candidates(st, wide, spec)
+    assert [c.overrides for c in a] == [c.overrides for c in b]
+    assert a[0].overrides == {} and len(a) > 2
+    other = search.candidates(st, dict(wide, seed=4), spec)
+    assert [c.overrides for c in other] != [c.overrides for c in a]
+
+
+def test_a_mistuned_design_is_tuned_to_a_ready_build(tmp_path):
+    path = _mistuned(tmp_path)
+    res = tune.run(path, tmp_path / "out", build=build, with_plots=False, duration=1.0)
+    base = res["candidates"][0]
+    assert base["options"] == {} and base["bound_by"] == "loop margins"  # the mistuned design fails its margins
+    assert res["chosen"] is not None and res["chosen"] != {}
+    folder = Path(res["build"])
+    m = json.loads((folder / "metrics.json").read_text())
+    assert m["board_readiness"]["ready"]
+    tuned = folder / "tuned.toml"
+    cfg = design_file.validate(tomllib.loads(tuned.read_text()), path)  # a design file the toolchain reads
+    for key, value in res["chosen"].items():
+        node = cfg
+        for part in key.split("."):
+            node = node[part]
+        assert node == value
+    assert "## Tuning" in (folder / "report.md").read_text()
+    assert (folder / "tuning.md").read_text().count("\n| ") >= len(res["candidates"])
+
+
+@pytest.mark.parametrize("value, text", [(True, "true"), (3, "3"), (0.1, "0.1"), ("a \"b\"", '"a \\"b\\""'),
+                                         ([1.0, 2.5], "[1.0, 2.5]"), (float("inf"), "inf")])
+def test_toml_values_read_back(value, text):
+    assert toml_out.toml_value(value) == text
+    assert tomllib.loads(f"x = {text}")["x"] == value
+
+
+def test_a_whole_design_file_round_trips():
+    cfg = design_file.read(DESIGNS / "arm3_hinf_block.toml")
+    assert tomllib.loads(toml_out.to_toml(cfg, header="a\nb")) == cfg
+
+
+def test_advice_names_only_knobs_measured_to_help_and_never_the_files_own(tmp_path):
+    """seed 000's Block Control with the filtered difference: its loop is unstable; the advice names the
+    observer (measured: from unstable to stable), and no step repeats a setting of the file."""
+    from verify.driver import advice
+
+    text = (DESIGNS / "arm3_hinf_block.toml").read_text().split("\n[[variants]]")[0]
+    text = text.replace('compare_with = ["arm3_hinf_pd_gravity", "arm3_hinf_continuous"]', "")
+    path = tmp_path / "arm3_block.toml"
+    path.write_text(text)
+    st = stages.prepare(path)
+    spec, _ = stages.board_of(st)
+    steps = advice.neighbours(st, spec)
+    assert ('[board] estimator = "observer"', {"board": {"estimator": "observer"}}) in steps
+    assert all(ov.get("board", {}).get("cutoff_hz") != spec.cutoff_hz for _, ov in steps)
+    words = advice.margin_advice(st, spec, base_score=float("-inf"), exact_score=None)
+    assert 'estimator = "observer"' in words and "from unstable" in words
