@@ -124,13 +124,19 @@ def run(design_path, out_root="build", *, build, command: str = "synth-build --t
     if chosen is not None:
         cfg = merged(st, chosen.overrides)
         cfg.pop("tune", None)
-    try:
-        folder = build(design_path, out_root, cfg=cfg, name=st.name if cfg is not None else None,
-                       with_plots=with_plots, check_golden=cfg is None, command=command, duration=duration)
-        result["build"] = str(folder)
-    except Exception as exc:
+    gated = st.cfg.get("board", {}).get("measured_loop", "gate") == "gate"
+    if chosen is None and gated and cands[0].built:
+        # the design as it stands was built in the search and is not ready: building it again would fail the same
         folder = None
-        result["build"] = f"failed: {type(exc).__name__}: {exc}"
+        result["build"] = f"failed: the design as it stands is not ready ({cands[0].bound_by})"
+    else:
+        try:
+            folder = build(design_path, out_root, cfg=cfg, name=st.name if cfg is not None else None,
+                           with_plots=with_plots, check_golden=cfg is None, command=command, duration=duration)
+            result["build"] = str(folder)
+        except Exception as exc:
+            folder = None
+            result["build"] = f"failed: {type(exc).__name__}: {exc}"
     result["seconds"] = time.perf_counter() - t0
     lines = table_lines(result)
     if folder is not None:

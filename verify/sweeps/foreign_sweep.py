@@ -41,6 +41,10 @@ RATE_HZ = {"hinf_block": 100.0, "hinf_pd_gravity": 100.0}
 AMPLITUDE, SHORT_RANGE_SHARE = 0.1, 0.4
 #: a case that has not finished after this long is reported as a time-out (s; the issue's two minutes)
 TIME_LIMIT_S = 120.0
+#: with --tune: the search's budget in each case's design file ([tune]) and the case's time limit (the issue's
+#: three minutes on a 2-core machine: the search stops starting whole builds after TUNE_MINUTES)
+TUNE_TABLE = "[tune]\nlinear_candidates = 16\nbuilds = 2\nminutes = 1.5\n"
+TUNE_TIME_LIMIT_S = 180.0
 
 DESIGN = """title = "{robot} {family} (default options)"
 [plant]
@@ -70,8 +74,8 @@ def erd_path(rel: str) -> Path:
     raise SystemExit(f"example-robot-data URDF {rel} not found: pip install example-robot-data")
 
 
-def design_text(robot: str, family: str, actuator: float | None = None) -> str:
-    """The design file of one case."""
+def design_text(robot: str, family: str, actuator: float | None = None, *, tune: bool = False) -> str:
+    """The design file of one case (with ``tune``, its [tune] budget :data:`TUNE_TABLE`)."""
     import plants
 
     urdf = erd_path(ROBOTS[robot])
@@ -81,7 +85,7 @@ def design_text(robot: str, family: str, actuator: float | None = None) -> str:
     board = "" if actuator is None else f"[board]\nactuator_constant = {actuator!r}\n"
     return DESIGN.format(robot=robot, family=family, urdf=urdf, amplitude=amplitude,
                          rate=RATE_HZ.get(family, 1000.0), prefix=robot[:3] + family.replace("_", "")[:5],
-                         board=board)
+                         board=board) + (TUNE_TABLE if tune else "")
 
 
 def first_failure(text: str) -> str:
@@ -94,25 +98,36 @@ def first_failure(text: str) -> str:
     return f"{kind}: " + (limit.group(1) if limit else msg[:200])
 
 
-def run_case(out: Path, robot: str, family: str, actuator: float | None) -> dict:
-    """Write and build one case; its row."""
+def run_case(out: Path, robot: str, family: str, actuator: float | None, *, tune: bool = False) -> dict:
+    """Write and build one case (with ``tune``: ``synth-build --tune``); its row."""
     name = f"{robot}_{family}"
     path = out / "designs" / f"{name}.toml"
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(design_text(robot, family, actuator), encoding="utf-8")
+    path.write_text(design_text(robot, family, actuator, tune=tune), encoding="utf-8")
     t0 = time.monotonic()
     try:
         p = subprocess.run([sys.executable, "-m", "verify.driver.pipeline", "--out", str(out / "build"), "--duration", "2",
-                            "--no-golden", "--no-plots", str(path)], capture_output=True, text=True,
-                           timeout=TIME_LIMIT_S, env=dict(os.environ))
+                            "--no-golden", "--no-plots"] + (["--tune"] if tune else []) + [str(path)],
+                           capture_output=True, text=True, timeout=TUNE_TIME_LIMIT_S if tune else TIME_LIMIT_S,
+                           env=dict(os.environ))
         text, rc = p.stdout + p.stderr, p.returncode
     except subprocess.TimeoutExpired:
         text, rc = "", None
     seconds = time.monotonic() - t0
     (out / f"{name}.log").write_text(text, encoding="utf-8")
     internal = bool(re.search(r"Traceback|LinAlgError|RuntimeWarning", text))
-    return {"case": name, "built": rc == 0, "rc": rc, "seconds": round(seconds, 1), "timeout": rc is None,
-            "internal_error": internal, "failure": first_failure(text)}
+    row = {"case": name, "built": rc == 0, "rc": rc, "seconds": round(seconds, 1), "timeout": rc is None,
+           "internal_error": internal, "failure": first_failure(text)}
+    tuning = out / "build" / name / "tuning.json"
+    if tune and tuning.is_file():  # the search's verdict: the binding gate of the best candidate it built
+        res = json.loads(tuning.read_text())
+        built = [c for c in res["candidates"] if c["built"]]
+        row["tuned"] = res["chosen"]
+        if not row["built"] and built:
+            row["failure"] = "tuned: " + "; ".join(f"#{c['index']} {c['bound_by']}" for c in built)[:300]
+    elif tune and not row["built"] and (out / "build" / f"{name}.tuning.md").is_file():
+        row["failure"] = "tuned, none ready: " + row["failure"]
+    return row
 
 
 def main(argv=None) -> int:
@@ -120,6 +135,8 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default="build/foreign", help="folder of the design files, builds, logs and table")
     ap.add_argument("--robots", nargs="*", choices=sorted(ROBOTS), default=list(ROBOTS))
     ap.add_argument("--families", nargs="*", choices=FAMILIES, default=list(FAMILIES))
+    ap.add_argument("--tune", action="store_true", help="each case with synth-build --tune (its [tune] budget: "
+                    "TUNE_TABLE; three minutes a case)")
     ap.add_argument("--actuator", action="append", default=[], metavar="ROBOT=N",
                     help="state [board] actuator_constant = N (N m at full duty) for ROBOT")
     args = ap.parse_args(argv)
@@ -133,7 +150,7 @@ def main(argv=None) -> int:
     rows = []
     for robot in args.robots:
         for family in args.families:
-            rows.append(run_case(out, robot, family, actuator.get(robot)))
+            rows.append(run_case(out, robot, family, actuator.get(robot), tune=args.tune))
             r = rows[-1]
             print(f"{r['case']}: {'built' if r['built'] else 'not built'} in {r['seconds']} s"
                   + ("" if r["built"] else f" - {r['failure'][:150]}"), flush=True)
