@@ -11,7 +11,7 @@ DESIGNS := $(wildcard designs/*.toml)
 # designs built in parallel by `make synth` (one process each)
 JOBS   ?= $(shell nproc 2>/dev/null || echo 1)
 
-.PHONY: all setup lock cross synth test bench docs golden perturb foreign fuzz misra fil campaign clean
+.PHONY: all setup lock cross synth test bench docs golden perturb foreign foreign-tune tune fuzz misra fil campaign clean
 
 all: synth
 
@@ -99,6 +99,16 @@ golden: setup
 # every robot law family on four robots of example-robot-data, default options (build/foreign/table.md)
 foreign: setup
 	$(PY) -m verify.sweeps.foreign_sweep --out build/foreign
+
+# the same 24 cases, each tuned against the gates (synth-build --tune, a [tune] budget of three minutes a case)
+foreign-tune: setup
+	$(PY) -m verify.sweeps.foreign_sweep --tune --out build/foreign-tune
+
+# search the free options of designs against the board's gates (verify.driver.tune; each design's [tune] table):
+# make tune TUNE=designs/x.toml; writes build/tune/<design>/tuned.toml and the report's table of candidates
+TUNE ?= $(DESIGNS)
+tune: setup
+	$(PY) -m verify.driver.pipeline --tune --out build/tune $(TUNE)
 
 perturb: setup
 	$(PY) -m verify.campaigns.perturb --jobs $(JOBS) --table $(DESIGNS)

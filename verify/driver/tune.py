@@ -47,6 +47,10 @@ from .toml_out import to_toml, toml_value
 
 __all__ = ["run", "table_lines"]
 
+#: a failed gate's figure in the candidates' table is cut at this many characters (the whole text is in the
+#: candidate's own figures, tuning.json)
+WHY_CHARS = 160
+
 
 def _whole(st, c: Candidate, out_root: Path, build) -> None:
     """Stage 2: the whole build of candidate ``c`` into ``out_root`` (not installed anywhere else)."""
@@ -60,8 +64,10 @@ def _whole(st, c: Candidate, out_root: Path, build) -> None:
     m = json.loads((path / "metrics.json").read_text())
     r = m.get("board_readiness", {})
     c.ready = bool(r.get("ready"))
+    # the failed gates with their figures (each cut at WHY_CHARS): what bound this candidate
     c.bound_by = "ready to flash" if c.ready else "; ".join(
-        g["name"] for g in r.get("gates", []) if g.get("applies") and not g.get("pass")) or "not ready"
+        (g["name"] + ": " + g["figure"])[:WHY_CHARS] for g in r.get("gates", [])
+        if g.get("applies") and not g.get("pass")) or "not ready"
     c.figures["readiness"] = r.get("reasons", [])
 
 
@@ -117,7 +123,7 @@ def run(design_path, out_root="build", *, build, command: str = "synth-build --t
               "minutes": opt["minutes"], "linear_candidates": opt["linear_candidates"]},
               "candidates": [{"index": c.index, "options": _flat(c.overrides), "margins": c.margins,
                               "score": c.score if math.isfinite(c.score) else str(c.score), "built": c.built,
-                              "ready": c.ready, "bound_by": c.bound_by} for c in cands],
+                              "ready": c.ready, "bound_by": c.bound_by, "figures": c.figures} for c in cands],
               "chosen": None if chosen is None else _flat(chosen.overrides)}
     tuned = None
     cfg = None
