@@ -29,27 +29,31 @@ pin tables (:data:`AIN_PINS`, :data:`M0PWM_PINS`, :data:`GPIO_PINS`,
 :data:`RESERVED_PINS`), the C rendering (:func:`write_sources`) and the
 ctypes binding of the host build (:class:`HostBoard`).
 
-Pin map (defaults, EK-TM4C1294XL BoosterPack headers X6-X9; joint i in
-the order of q, up to 8 joints):
+Pin map (defaults; joint i in the order of q, up to 8 joints; the header
+positions, :mod:`codegen.launchpad`, are in docs/WIRING.md):
 
-====== ========== ============= ========= ===========
-joint  ADC        PWM           direction enable
-====== ========== ============= ========= ===========
-0      AIN0 PE3   M0PWM1 PF1    PL0       PM0
-1      AIN1 PE2   M0PWM2 PF2    PL1       PM1
-2      AIN2 PE1   M0PWM3 PF3    PL2       PM2
-3      AIN3 PE0   M0PWM4 PG0    PL3       PM3
-4      AIN8 PE5   M0PWM5 PG1    PL4       PM4
-5      AIN9 PE4   M0PWM6 PK4    PL5       PM5
-6      AIN10 PB4  M0PWM7 PK5    PH0       PM6
-7      AIN11 PB5  M0PWM0 PF0    PH1       PM7
-====== ========== ============= ========= ===========
+====== ========== ============= ========= ========= ===========
+joint  ADC        PWM           INA       INB       enable
+====== ========== ============= ========= ========= ===========
+0      AIN0 PE3   M0PWM1 PF1    PL0       PH2       PM0
+1      AIN1 PE2   M0PWM2 PF2    PL1       PN2       PM1
+2      AIN2 PE1   M0PWM3 PF3    PL2       PN3       PM2
+3      AIN3 PE0   M0PWM4 PG0    PL3       PP2       PM3
+4      AIN8 PE5   M0PWM5 PG1    PL4       PH3       PM4
+5      AIN9 PE4   M0PWM6 PK4    PL5       PA6       PM5
+6      AIN10 PB4  M0PWM7 PK5    PH0       PQ3       PM6
+7      AIN11 PB5  M0PWM0 PF0    PH1       PP3       PM7
+====== ========== ============= ========= ========= ===========
 
 The VNH5019 carrier (seed 003 Sec. II: Pololu's, PWM > 20 kHz) takes PWM,
-INA, INB and EN: the direction pin drives INA and INB its complement (an
-inverter on the carrier side, ours), dir = 0 gives positive torque; the
-enable pin drives EN/DIAG (low: both half bridges off, the safe state).
-PF0 (M0PWM0, joint 7) also lights the board's LED D4.
+INA, INB and EN: INA is the direction pin (``dir_pins``) and INB its own
+GPIO (``inb_pins``) driven to its complement, so a standard carrier needs
+no extra part; dir = 0 gives positive torque. The enable pin drives the
+carrier's EN/DIAG lines (ENA and ENB joined; low: both half bridges off).
+The safe state (``safe_state``) is ``coast``, EN low, or ``brake``: INA =
+INB = 1 with EN high (the VNH5019's brake to VCC: both high-side switches
+on whatever PWM does; PWM stays off). PF0 (M0PWM0, joint 7) also lights
+the board's LED D4.
 """
 
 from __future__ import annotations
@@ -65,7 +69,7 @@ import numpy as np
 from .cfloat import c_float
 from .errors import CodegenError
 
-__all__ = ["ADC_FULL_SCALE", "AIN_PINS", "M0PWM_PINS", "GPIO_PINS", "RESERVED_PINS", "DEFAULT_PINS",
+__all__ = ["ADC_FULL_SCALE", "AIN_PINS", "M0PWM_PINS", "GPIO_PINS", "RESERVED_PINS", "DEFAULT_PINS", "SAFE_STATES",
            "PWM_PCTL", "MAX_JOINTS", "STATUS_SENSOR_FAULT", "STATUS_DRIVERS_OFF", "BoardReference",
            "BoardSpec", "write_sources", "source_files", "HostBoard"]
 
@@ -93,12 +97,24 @@ RESERVED_PINS = {
     "PL6": "USB0 D+ (not routed to a header)", "PL7": "USB0 D- (not routed to a header)",
     "PJ0": "user switch SW1", "PJ1": "user switch SW2",
 }
-#: default pins of joint i (module docstring): ADC channel, PWM pin, direction pin, enable pin
+#: default pins of joint i (module docstring): ADC channel, PWM pin, direction pin (INA), INB pin, enable
+#: pin; every one on a BoosterPack header but PF0 (breakout row X11; codegen.launchpad), INB next to INA on
+#: the same header where a free pin is there
 DEFAULT_PINS = {
     "adc_channels": (0, 1, 2, 3, 8, 9, 10, 11),
     "pwm_pins": ("PF1", "PF2", "PF3", "PG0", "PG1", "PK4", "PK5", "PF0"),
     "dir_pins": ("PL0", "PL1", "PL2", "PL3", "PL4", "PL5", "PH0", "PH1"),
+    "inb_pins": ("PH2", "PN2", "PN3", "PP2", "PH3", "PA6", "PQ3", "PP3"),
     "enable_pins": ("PM0", "PM1", "PM2", "PM3", "PM4", "PM5", "PM6", "PM7"),
+}
+#: what the drivers are put in on a fault (BoardSpec.safe_state): the reason of each
+SAFE_STATES = {
+    "coast": "EN low: both half bridges of every carrier off (outputs open, the joint free); the state the "
+             "EN pull-down also holds while the TM4C1294 is in reset or not yet running, so it needs no code",
+    "brake": "INA = INB = 1 with EN high: the VNH5019's brake to VCC (both high-side switches on, shorting the "
+             "motor: a back-driven joint is damped); PWM stays off, which the brake does not need (a 0 on PWM "
+             "only turns the low-side switches off). Needs the TM4C1294 running to drive EN high: at reset, "
+             "boot and in the calibration image the drivers coast",
 }
 
 #: status bits the board adds to the wrapper's (SATURATED 1, NONFINITE_INPUT 2, FAULT 4)
@@ -279,8 +295,9 @@ class BoardSpec:
         period is pwm_load + 1 counts, the duty resolution 1 / (pwm_load + 1).
     pwm_pins, pwm_outputs, pwm_generators : tuple
         Pin, M0PWMx and PWM generator (x // 2) of each joint.
-    dir_pins, enable_pins : tuple of str
-        GPIO outputs of each joint: direction (INA; INB its complement) and enable (EN/DIAG).
+    dir_pins, inb_pins, enable_pins : tuple of str
+        GPIO outputs of each joint: direction (INA), INB (driven to NOT INA while running) and
+        enable (EN/DIAG, ENA and ENB joined).
     actuator_constant : tuple of float
         N m per unit duty per joint: torque = constant x duty x (dir ? -1 : 1).
     estimator : {"filtered_difference", "alpha_beta"}
@@ -299,6 +316,8 @@ class BoardSpec:
     reference : BoardReference
     notes : tuple of str
         What was chosen and why (report lines).
+    safe_state : {"coast", "brake"}
+        What a fault puts the drivers in (:data:`SAFE_STATES`).
     """
 
     nq: int
@@ -333,6 +352,8 @@ class BoardSpec:
     notes: tuple = ()
     output_timing: str = "next_tick"
     latency_s: float | None = None
+    inb_pins: tuple = ()
+    safe_state: str = "coast"
 
     def __post_init__(self):
         n = self.nq
@@ -340,7 +361,7 @@ class BoardSpec:
             raise ValueError(f"board: {n} joints; a board drives 1 to {MAX_JOINTS}")
         for f in ("joint_names", "adc_channels", "adc_pins", "counts_at_min", "counts_at_max", "q_at_min",
                   "q_at_max", "counts_low", "counts_high", "rad_per_count", "max_step_counts", "pwm_pins",
-                  "pwm_outputs", "pwm_generators", "dir_pins", "enable_pins", "actuator_constant"):
+                  "pwm_outputs", "pwm_generators", "dir_pins", "inb_pins", "enable_pins", "actuator_constant"):
             if len(getattr(self, f)) != n:
                 raise ValueError(f"board: {f} has {len(getattr(self, f))} entries for {n} joints")
         if not 0 < self.pwm_load < 65536:
@@ -349,6 +370,8 @@ class BoardSpec:
             raise ValueError(f"board: unknown estimator {self.estimator!r}")
         if self.output_timing not in OUTPUT_TIMINGS:
             raise ValueError(f"board: output_timing {self.output_timing!r}, one of {OUTPUT_TIMINGS}")
+        if self.safe_state not in SAFE_STATES:
+            raise ValueError(f"board: safe_state {self.safe_state!r}, one of {tuple(SAFE_STATES)}")
 
     # -- derived numbers ---------------------------------------------------------------------------
 
@@ -419,17 +442,18 @@ class BoardSpec:
     # -- reports -----------------------------------------------------------------------------------
 
     def pin_map(self) -> list:
-        """One dict per joint: name, ADC channel and pin, PWM output and pin, direction and enable pins."""
+        """One dict per joint: name, ADC channel and pin, PWM output and pin, direction (INA), INB and enable pins."""
         return [{"joint": self.joint_names[i], "adc": f"AIN{self.adc_channels[i]} {self.adc_pins[i]}",
                  "pwm": f"M0PWM{self.pwm_outputs[i]} {self.pwm_pins[i]}", "dir": self.dir_pins[i],
-                 "enable": self.enable_pins[i]} for i in range(self.nq)]
+                 "inb": self.inb_pins[i], "enable": self.enable_pins[i]} for i in range(self.nq)]
 
     def pin_map_lines(self) -> list:
         """The pin map as a markdown table."""
-        lines = ["| joint | ADC | PWM | direction (INA) | enable (EN/DIAG) | counts at q_min / q_max | "
-                 "rad per count | N m per unit duty |", "|---|---|---|---|---|---|---|---|"]
+        lines = ["| joint | ADC | PWM | direction (INA) | INB | enable (EN/DIAG) | counts at q_min / q_max | "
+                 "rad per count | N m per unit duty |", "|---|---|---|---|---|---|---|---|---|"]
         for i, row in enumerate(self.pin_map()):
-            lines.append(f"| {row['joint']} | {row['adc']} | {row['pwm']} | {row['dir']} | {row['enable']} | "
+            lines.append(f"| {row['joint']} | {row['adc']} | {row['pwm']} | {row['dir']} | {row['inb']} | "
+                         f"{row['enable']} | "
                          f"{self.counts_at_min[i]} / {self.counts_at_max[i]} | {self.rad_per_count[i]:.4g} | "
                          f"{self.actuator_constant[i]:.4g} |")
         return lines
@@ -449,6 +473,7 @@ class BoardSpec:
             "estimator": {"kind": self.estimator, "cutoff_hz": self.cutoff_hz, "alpha": self.alpha,
                           "beta": self.beta},
             "output_timing": self.output_timing,
+            "safe_state": self.safe_state,
             "reference": self.reference.summary(),
         }
 
@@ -493,7 +518,8 @@ def _context(spec: BoardSpec, law_spec, digest: str) -> dict:
         adc_channels=[f"{c}u" for c in spec.adc_channels], pwm_outputs=[f"{c}u" for c in spec.pwm_outputs],
         adc_pins=[_pin_init(x) for x in spec.adc_pins], pwm_pins=[_pin_init(x) for x in spec.pwm_pins],
         dir_pins=[_pin_init(x) for x in spec.dir_pins], enable_pins=[_pin_init(x) for x in spec.enable_pins],
-        pin_rows=[f"{r['joint']}: {r['adc']}, {r['pwm']}, dir {r['dir']}, enable {r['enable']}"
+        inb_pins=[_pin_init(x) for x in spec.inb_pins],
+        pin_rows=[f"{r['joint']}: {r['adc']}, {r['pwm']}, INA {r['dir']}, INB {r['inb']}, enable {r['enable']}"
                   for r in spec.pin_map()],
         ref_kind=ref.kind, ref_samples=ref.n_samples, ref_last=ref.n_samples - 1, ref_storage=ref.storage,
         slew_check=any(c < 65535 for c in spec.max_step_counts),

@@ -219,7 +219,9 @@ BOARD_ATTRIBUTES = {
     "adc_channels": "ADC0 input AINn per joint (int 0..19), sampled by sequencer 0",
     "pwm_hz": "PWM frequency, Hz (>= 20 kHz)",
     "pwm_pins": "M0PWMn pin per joint, e.g. 'PF1' (PF0-PF3, PG0, PG1, PK4, PK5)",
-    "dir_pins": "GPIO output per joint: the direction bit of the H-bridge",
+    "dir_pins": "GPIO output per joint: the direction bit of the H-bridge (INA)",
+    "inb_pins": "GPIO output per joint: the H-bridge's INB, NOT INA while driving",
+    "safe_state": "'coast' (enable pins low on a fault) or 'brake' (INA = INB = 1, enable pins high, PWM off)",
     "enable_pins": "GPIO outputs driving the H-bridge enables: one per joint or "
                    "one shared; high = driver on, low = the safe state",
     "counts_at_min": "ADC counts at q_min per joint (QEMU smoke build only: "
@@ -301,6 +303,16 @@ def _pwm_timing(cpu_hz, pwm_hz):
     return dict(pwm_load=counts - 1, pwm_actual_hz=cpu_hz / counts)
 
 
+def _bridge_inputs(pins):
+    """INA and INB pins grouped by port: ``[{"port", "mask", "names"}]`` (one masked DATA write per port)."""
+    ports = {}
+    for p in pins:
+        e = ports.setdefault(p["port"], dict(port=p["port"], mask=0, names=[]))
+        e["mask"] |= p["mask"]
+        e["names"].append(p["name"])
+    return [ports[k] for k in sorted(ports, key=_PORTS.index)]
+
+
 def io_context(board, *, period_cycles, cpu_hz=CPU_HZ):
     """Template context of the register-level board I/O (ADC, PWM, GPIO, WDT0).
 
@@ -347,6 +359,9 @@ def io_context(board, *, period_cycles, cpu_hz=CPU_HZ):
         p["gen"] = p["out"] // 2
         p["ab"] = "AB"[p["out"] % 2]
     dirs = [_pin(n, "dir_pins") for n in _per_joint(board, "dir_pins", nq)]
+    inbs = [_pin(n, "inb_pins") for n in _per_joint(board, "inb_pins", nq)]
+    if board.safe_state not in ("coast", "brake"):
+        raise ValueError(f"board safe_state {board.safe_state!r}: 'coast' or 'brake'")
     enables = [_pin(n, "enable_pins") for n in tuple(board.enable_pins)]
     if len(enables) not in (1, nq):
         raise ValueError(f"board enable_pins: {len(enables)} entries; give one per "
@@ -356,18 +371,18 @@ def io_context(board, *, period_cycles, cpu_hz=CPU_HZ):
     hi = tuple(int(v) for v in _per_joint(board, "counts_at_max", nq))
     used = {}
     for role, pins in (("adc_channels", adc), ("pwm_pins", pwm), ("dir_pins", dirs),
-                       ("enable_pins", enables)):
+                       ("inb_pins", inbs), ("enable_pins", enables)):
         for p in pins:
             if p["name"] in used:
                 raise ValueError(f"board {role}: {p['name']} is already used as "
                                  f"{used[p['name']]}")
             used[p["name"]] = role
     ports = {}
-    for kind, pins in (("out", dirs + enables), ("pwm", pwm), ("analog", adc)):
+    for kind, pins in (("out", dirs + inbs + enables), ("pwm", pwm), ("analog", adc), ("strong", enables)):
         for p in pins:
             entry = ports.setdefault(p["port"], dict(
                 port=p["port"], base=p["base"], index=p["port_index"],
-                out=0, pwm=0, analog=0, pctl_mask=0, pctl_val=0))
+                out=0, pwm=0, analog=0, strong=0, pctl_mask=0, pctl_val=0))
             entry[kind] |= p["mask"]
             if kind == "pwm":
                 entry["pctl_mask"] |= 0xF << (4 * p["bit"])
@@ -387,7 +402,7 @@ def io_context(board, *, period_cycles, cpu_hz=CPU_HZ):
     ssemux = sum(((c >> 4) & 1) << (4 * i) for i, c in enumerate(chans))
     # ADCSSCTL0: END and IE on the last step (4 bits per step: D, END, IE, TS).
     ssctl = 0x6 << (4 * (nq - 1))
-    joints = [dict(i=i, adc=adc[i], pwm=pwm[i], dir=dirs[i],
+    joints = [dict(i=i, adc=adc[i], pwm=pwm[i], dir=dirs[i], inb=inbs[i],
                    enable=enables[i if len(enables) == nq else 0],
                    counts_mid=(lo[i] + hi[i]) // 2) for i in range(nq)]
     rcgc_gpio = 0
@@ -398,7 +413,8 @@ def io_context(board, *, period_cycles, cpu_hz=CPU_HZ):
               rcgc_gpio=rcgc_gpio, ssmux0=ssmux, ssemux0=ssemux, ssctl0=ssctl,
               adc_polls=ADC_POLLS_PER_CHANNEL * nq, wdt_load=wdt_load,
               watchdog_periods=WATCHDOG_PERIODS, pwm_hz_repr=f"{pwm_hz:.6g}",
-              pwm_actual_repr=f"{timing['pwm_actual_hz']:.6g}", output_timing=board.output_timing, **timing)
+              pwm_actual_repr=f"{timing['pwm_actual_hz']:.6g}", output_timing=board.output_timing,
+              safe_state=board.safe_state, bridge_inputs=_bridge_inputs(dirs + inbs), **timing)
     return dict(has_board=True, io=io)
 
 

@@ -13,6 +13,7 @@ the run, an EXC_RETURN branch raises interrupt 8) are checked on
 hand-assembled Thumb code.
 """
 
+import dataclasses
 import shutil
 import struct
 import subprocess
@@ -289,7 +290,38 @@ def test_pwm_and_direction_pins_read_back_as_commands(arm2):
                 assert emu.peek(cmp_reg) == n - 1
             assert emu.pwm_duty(out, spec.pwm_pins[j]) == pytest.approx(n / (L + 1), abs=0)
             assert emu.pin(spec.dir_pins[j]) == (True, bool(direction[j]))
+            assert emu.pin(spec.inb_pins[j]) == (True, not direction[j])  # INB: its own pin, NOT INA
             assert emu.pin(spec.enable_pins[j]) == (True, True)
     emu.call(f"{art.prefix}_io_safe")
     assert all(emu.pwm_duty(o, p) == 0.0 for o, p in zip(spec.pwm_outputs, spec.pwm_pins))
-    assert all(emu.pin(p) == (True, False) for p in spec.enable_pins)
+    assert all(emu.pin(p) == (True, False) for p in spec.enable_pins)  # coast, the default: EN low
+
+
+@NEED_ARM
+def test_the_brake_safe_state_drives_ina_inb_high_and_boots_coasting(arm2, tmp_path):
+    """safe_state = "brake": io_safe leaves PWM off, INA = INB = 1 and EN high (the VNH5019's brake to VCC), which
+    firmware in the loop reads as no drive torque; from reset to the loop the drivers coast (EN low) all the same."""
+    from verify.board.firmware_loop import actuator_torque
+
+    spec, _ = arm2
+    spec = dataclasses.replace(spec, safe_state="brake")
+    st = pipeline.prepare("designs/arm2_pdff.toml", duration=0.05)
+    art = codegen.emit(st.law, str(tmp_path), prefix=st.cfg["codegen"]["prefix"], board=spec)
+    emu = Tm4c1294(art.target_elf)
+    assert emu.boot()["loop_started"]
+    assert all(emu.pin(p) == (True, False) for p in spec.enable_pins)  # io_init: coasting
+    tau, pins = actuator_torque(emu, spec)
+    assert not pins["enabled"].any() and np.all(tau == 0)
+    duty_addr, dir_addr = emu.initial_sp - 4096, emu.initial_sp - 4096 + 64
+    emu.mem_write(duty_addr, np.asarray([0.5, 0.5], "<f4").tobytes())
+    emu.mem_write(dir_addr, bytes([1, 0]))
+    emu.call(f"{art.prefix}_io_write", duty_addr, dir_addr)
+    tau, pins = actuator_torque(emu, spec)
+    assert pins["enabled"].all() and not pins["braking"].any() and tau[0] < 0 < tau[1]
+    emu.call(f"{art.prefix}_io_safe")
+    for j in range(spec.nq):
+        assert emu.pin(spec.dir_pins[j]) == emu.pin(spec.inb_pins[j]) == (True, True)
+        assert emu.pin(spec.enable_pins[j]) == (True, True)
+        assert emu.pwm_duty(spec.pwm_outputs[j], spec.pwm_pins[j]) == 0.0
+    tau, pins = actuator_torque(emu, spec)
+    assert pins["braking"].all() and np.all(tau == 0)

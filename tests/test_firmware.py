@@ -53,7 +53,9 @@ class Board:
     pwm_hz: float = 20_000.0
     pwm_pins: tuple = ("PF1", "PF2")
     dir_pins: tuple = ("PL0", "PL1")
+    inb_pins: tuple = ("PH2", "PN2")
     enable_pins: tuple = ("PM0", "PM1")
+    safe_state: str = "coast"
     counts_at_min: tuple = (COUNTS_MIN, COUNTS_MIN)
     counts_at_max: tuple = (COUNTS_MAX, COUNTS_MAX)
     output_timing: str = "next_tick"

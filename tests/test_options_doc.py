@@ -48,10 +48,10 @@ def test_wiring_page_is_the_board_layers_pins():
     rows = [r for r in page.splitlines() if re.match(r"\| \d+ \|", r)]
     assert len(rows) == len(cb.DEFAULT_PINS["pwm_pins"])
     for i, row in enumerate(rows):
-        for key in ("pwm_pins", "dir_pins", "enable_pins"):
+        for key in ("pwm_pins", "dir_pins", "inb_pins", "enable_pins"):
             assert cb.DEFAULT_PINS[key][i] in row, (key, row)
         assert f"AIN{cb.DEFAULT_PINS['adc_channels'][i]} {cb.AIN_PINS[cb.DEFAULT_PINS['adc_channels'][i]]}" in row
-        assert "INB" not in row and f"NOT {cb.DEFAULT_PINS['dir_pins'][i]}" in row  # INB: the complement of INA
+        assert "NOT" not in row and "inverter" not in row  # INB is a pin of its own: no part off the carrier
     for net in ("| 3.3 V |", "| GND |", "| motor supply |"):
         assert net in page
 
@@ -63,10 +63,11 @@ def test_readme_pin_map_is_the_board_layers_defaults():
     block = readme.split("Default pin map", 1)[1].split("\n\n", 2)[1]
     rows = [[c.strip() for c in r.strip().strip("|").split("|")] for r in block.splitlines()
             if re.match(r"\| \d+ \|", r)]
-    want = [[str(i), f"AIN{ch} {cb.AIN_PINS[ch]}", f"M0PWM{cb.M0PWM_PINS[pwm]} {pwm}", d, en]
-            for i, (ch, pwm, d, en) in enumerate(zip(*(cb.DEFAULT_PINS[k] for k in
-                                                       ("adc_channels", "pwm_pins", "dir_pins", "enable_pins"))))]
-    got = [[r[0], r[1], r[2].split(" (")[0], r[3], r[4]] for r in rows]
+    want = [[str(i), f"AIN{ch} {cb.AIN_PINS[ch]}", f"M0PWM{cb.M0PWM_PINS[pwm]} {pwm}", d, b, en]
+            for i, (ch, pwm, d, b, en) in enumerate(zip(*(cb.DEFAULT_PINS[k] for k in
+                                                          ("adc_channels", "pwm_pins", "dir_pins", "inb_pins",
+                                                           "enable_pins"))))]
+    got = [[r[0], r[1], r[2].split(" (")[0], r[3], r[4], r[5]] for r in rows]
     assert got == want, "README's pin map differs from codegen.board.DEFAULT_PINS"
 
 

@@ -14,8 +14,8 @@ clock. Each control period k:
    command, ADC0 converts the channels now, ``<p>_fw_step``, the watchdog
    kick, the overrun check), returns, and sleeps in WFI until the next tick;
 3. the actuator pins are read back (:func:`actuator_torque`): PWM0 compare
-   and load registers of each joint's output -> duty, its direction pin ->
-   sign, its enable pin -> driver on/off, through the actuator constant;
+   and load registers of each joint's output -> duty, its INA and INB pins ->
+   sign (or the brake), its enable pin -> driver on/off, through the actuator constant;
 4. the plant (the scenario's simulator, the integrator the host loop uses)
    is integrated over the period with that torque held.
 
@@ -93,31 +93,38 @@ class FirmwareLoopRun:
 def actuator_torque(emu: Tm4c1294, spec) -> tuple[np.ndarray, dict]:
     """The joint torques the drivers make from the pins as the image left them.
 
-    Per joint: duty from PWM0 (:meth:`Tm4c1294.pwm_duty` of its output on
-    its pin), direction from its direction pin (a driven output; high =
-    negative torque), the driver on when its enable pin is a driven output
-    at high level; torque = ``spec.torque(duty, dir)`` on the enabled joints, 0
-    elsewhere.
+    Per joint, as the VNH5019 reads its inputs: duty from PWM0
+    (:meth:`Tm4c1294.pwm_duty` of its output on its pin), INA from the
+    direction pin and INB from its own pin (driven outputs; INA high, INB
+    low = negative torque), the driver on when its enable pin is a driven
+    output at high level. An enabled driver with INA != INB drives
+    ``spec.torque(duty, INA)``; INA = INB is the brake (no drive torque: the
+    brake's damping of a moving joint is not modelled); a disabled driver
+    coasts (0).
 
     Returns
     -------
     (numpy.ndarray, dict)
-        Torque (nq,) and ``{"duty", "dir", "enabled", "undriven_dir"}``
-        (the last: enabled joints whose direction pin is not an output).
+        Torque (nq,) and ``{"duty", "dir", "inb", "enabled", "braking", "undriven_dir"}``
+        (the last: enabled joints whose INA or INB pin is not an output).
     """
     n = spec.nq
     duty, direction, enabled = np.zeros(n), np.zeros(n, dtype=int), np.zeros(n, dtype=bool)
+    inb, braking = np.zeros(n, dtype=int), np.zeros(n, dtype=bool)
     undriven = []
     for j in range(n):
         on_driven, on = emu.pin(spec.enable_pins[j])
         enabled[j] = on_driven and on
         d_driven, d = emu.pin(spec.dir_pins[j])
-        direction[j] = int(d)
-        if enabled[j] and not d_driven:
+        b_driven, b = emu.pin(spec.inb_pins[j])
+        direction[j], inb[j] = int(d), int(b)
+        if enabled[j] and not (d_driven and b_driven):
             undriven.append(j)
+        braking[j] = enabled[j] and d == b
         duty[j] = emu.pwm_duty(spec.pwm_outputs[j], spec.pwm_pins[j])
-    tau = np.where(enabled, spec.torque(duty, direction), 0.0)
-    return tau, {"duty": duty, "dir": direction, "enabled": enabled, "undriven_dir": undriven}
+    tau = np.where(enabled & ~braking, spec.torque(duty, direction), 0.0)
+    return tau, {"duty": duty, "dir": direction, "inb": inb, "enabled": enabled, "braking": braking,
+                 "undriven_dir": undriven}
 
 
 def host_run(art, spec, scenario, n_steps=None) -> Trajectory:

@@ -25,6 +25,7 @@ import math
 import numpy as np
 
 from codegen import board as cb
+from codegen import launchpad
 from codegen.render import CPU_HZ
 from synth.options import Option, OptionError, Schema
 from synth.references import JointTrajectory
@@ -55,9 +56,18 @@ BOARD_OPTIONS = Schema(
            "> 20 kHz; at and above 20 kHz the switching is inaudible)", low=20e3, high=50e3),
     Option("pwm_pins", None, "-", "M0PWM pin per joint, e.g. \"PF1\" (default PF1, PF2, PF3, PG0, PG1, PK4, PK5, "
            "PF0)", kind="any"),
-    Option("dir_pins", None, "-", "direction GPIO per joint, to INA (INB its complement) (default PL0-PL5, "
-           "PH0, PH1)", kind="any"),
-    Option("enable_pins", None, "-", "enable GPIO per joint, to EN/DIAG (default PM0-PM7)", kind="any"),
+    Option("dir_pins", None, "-", "direction GPIO per joint, to the carrier's INA (default PL0-PL5, PH0, PH1)",
+           kind="any"),
+    Option("inb_pins", None, "-", "GPIO per joint to the carrier's INB, driven to NOT INA (a standard VNH5019 "
+           "carrier takes INA and INB as two inputs; no inverter) (default PH2, PN2, PN3, PP2, PH3, PA6, PQ3, "
+           "PP3: each beside its INA on the same header where a pin is free; docs/WIRING.md)", kind="any"),
+    Option("enable_pins", None, "-", "enable GPIO per joint, to the carrier's EN/DIAG (ENA and ENB joined) "
+           "(default PM0-PM7)", kind="any"),
+    Option("safe_state", "coast", "-", "what a fault puts the drivers in: 'coast' (EN low, both half bridges "
+           "off: the joints free; what the EN pull-down holds while the board is in reset, so it needs no "
+           "running code) or 'brake' (INA = INB = 1 with EN high: the VNH5019's brake to VCC, a back-driven "
+           "joint is damped; it needs the running firmware, so at reset and boot the drivers still coast) "
+           "(ours: coast)", kind="str", choices=tuple(cb.SAFE_STATES)),
     Option("actuator_constant", None, "N m", "joint torque per unit duty, per joint (default: the URDF effort "
            "limit, so that full duty gives the joint's torque limit; ours)", kind="vector", low=0.0,
            low_open=True),
@@ -135,6 +145,9 @@ def _pins(key: str, value, n: int, names, default) -> tuple:
             _fail(key, value, str(exc))
         if pin in cb.RESERVED_PINS:
             _fail(key, value, f"{pin} is the EK-TM4C1294XL's {cb.RESERVED_PINS[pin]}; choose another pin")
+        if not launchpad.header_of(pin):
+            _fail(key, value, f"{pin} is not routed to any header of the EK-TM4C1294XL (BoosterPack X6-X9 or "
+                  f"the breakout rows X11; {launchpad.SOURCE}): nothing to wire it to; choose another pin")
     return tuple(pins)
 
 
@@ -267,10 +280,11 @@ def board_spec(table: dict, plant, law, *, reference, duration: float) -> cb.Boa
             _fail("pwm_pins", opt["pwm_pins"], f"{pin} has no PWM output; the M0PWM pins are "
                   + ", ".join(f"{p} (M0PWM{x})" for p, x in cb.M0PWM_PINS.items()))
     dir_pins = _pins("dir_pins", opt["dir_pins"], n, names, cb.DEFAULT_PINS["dir_pins"])
+    inb_pins = _pins("inb_pins", opt["inb_pins"], n, names, cb.DEFAULT_PINS["inb_pins"])
     enable_pins = _pins("enable_pins", opt["enable_pins"], n, names, cb.DEFAULT_PINS["enable_pins"])
     seen = {}
     for key, pins in (("adc_channels", adc_pins), ("pwm_pins", pwm_pins), ("dir_pins", dir_pins),
-                      ("enable_pins", enable_pins)):
+                      ("inb_pins", inb_pins), ("enable_pins", enable_pins)):
         for i, pin in enumerate(pins):
             if pin in seen:
                 _fail(key, table.get(key, list(pins)), f"pin {pin} (joint {names[i]!r}) is used twice: also "
@@ -303,7 +317,8 @@ def board_spec(table: dict, plant, law, *, reference, duration: float) -> cb.Boa
                   f"Velocity: alpha-beta tracker, alpha = {alpha:g}, beta = {beta:g}.")
                  + " The law gets [measured q, estimated v].")
     notes.append(f"Drivers: PWM at {PWM_CLOCK_HZ / (load + 1):g} Hz ({load + 1} counts per period), torque = "
-                 f"{np.round(k_act, 4).tolist()} N m x duty, direction bit per joint.")
+                 f"{np.round(k_act, 4).tolist()} N m x duty, direction bit per joint on INA, INB its "
+                 f"complement; safe state {opt['safe_state']}: {cb.SAFE_STATES[opt['safe_state']]}.")
     notes.append("r(k) on the board: " + ("closed form (CasADi, float32 C)" if ref.kind == "closed_form" else
                                           f"table in flash ({ref.storage}, {ref.rows.shape[0]} rows, "
                                           f"{ref.table_bytes} bytes)") + ".")
@@ -317,7 +332,7 @@ def board_spec(table: dict, plant, law, *, reference, duration: float) -> cb.Boa
         pwm_outputs=outputs, pwm_generators=tuple(x // 2 for x in outputs), dir_pins=dir_pins,
         enable_pins=enable_pins, actuator_constant=tuple(float(k) for k in k_act), estimator=est,
         cutoff_hz=cutoff, alpha=alpha, beta=beta, reference=ref, notes=tuple(notes),
-        output_timing=opt["output_timing"])
+        output_timing=opt["output_timing"], inb_pins=inb_pins, safe_state=opt["safe_state"])
 
 
 # ------------------------------------------------------------------------------------------------
