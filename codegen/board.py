@@ -318,6 +318,9 @@ class BoardSpec:
         What was chosen and why (report lines).
     safe_state : {"coast", "brake"}
         What a fault puts the drivers in (:data:`SAFE_STATES`).
+    torque_scale : float
+        Bring-up scale, 0 < s <= 1: torque -> duty commands s x the law's torque
+        (duty = s |u| / actuator_constant); 1 outside bring-up.
     """
 
     nq: int
@@ -354,6 +357,7 @@ class BoardSpec:
     latency_s: float | None = None
     inb_pins: tuple = ()
     safe_state: str = "coast"
+    torque_scale: float = 1.0
 
     def __post_init__(self):
         n = self.nq
@@ -372,6 +376,9 @@ class BoardSpec:
             raise ValueError(f"board: output_timing {self.output_timing!r}, one of {OUTPUT_TIMINGS}")
         if self.safe_state not in SAFE_STATES:
             raise ValueError(f"board: safe_state {self.safe_state!r}, one of {tuple(SAFE_STATES)}")
+        if not 0.0 < self.torque_scale <= 1.0:
+            raise ValueError(f"board: torque_scale {self.torque_scale!r}: 0 < s <= 1 (a bring-up scale only "
+                             "reduces the torque)")
 
     # -- derived numbers ---------------------------------------------------------------------------
 
@@ -435,7 +442,9 @@ class BoardSpec:
         return n / (self.pwm_load + 1)
 
     def torque(self, duty, direction) -> np.ndarray:
-        """The driver model: duty in [0, 1] and a direction bit -> joint torque (N m)."""
+        """The driver model: duty in [0, 1] and a direction bit -> joint torque (N m).
+
+        The physical driver: ``torque_scale`` is already in the duty the board commands."""
         sign = np.where(np.asarray(direction).reshape(self.nq) != 0, -1.0, 1.0)
         return sign * np.asarray(self.actuator_constant) * np.asarray(duty, float).reshape(self.nq)
 
@@ -469,7 +478,7 @@ class BoardSpec:
                     "slew_limit": self.slew_limit, "max_step_counts": list(self.max_step_counts)},
             "pwm": {"hz": self.pwm_hz, "hz_actual": self.pwm_hz_actual, "clock_hz": self.pwm_clock_hz,
                     "load": self.pwm_load, "outputs": list(self.pwm_outputs), "pctl": PWM_PCTL},
-            "actuator_constant": list(self.actuator_constant),
+            "actuator_constant": list(self.actuator_constant), "torque_scale": self.torque_scale,
             "estimator": {"kind": self.estimator, "cutoff_hz": self.cutoff_hz, "alpha": self.alpha,
                           "beta": self.beta},
             "output_timing": self.output_timing,
@@ -506,7 +515,8 @@ def _context(spec: BoardSpec, law_spec, digest: str) -> dict:
         counts_ref=[str(int(c)) for c in spec.counts_at_min], q_ref=[c_float(v) for v in spec.q_at_min],
         rad_per_count=[c_float(v) for v in spec.rad_per_count],
         max_step=[f"{c}u" for c in spec.max_step_counts],
-        inv_k=[c_float(1.0 / k) for k in spec.actuator_constant],
+        # the bring-up scale folded into the constant: s / k, exactly 1 / k at s = 1
+        inv_k=[c_float(spec.torque_scale / k) for k in spec.actuator_constant], torque_scale=spec.torque_scale,
         estimator=spec.estimator,
         fd_a=c_float(spec.filter_pole if spec.estimator == "filtered_difference" else 0.0),
         # the filtered difference on count differences: (1 - a) / T x rad per count, per joint

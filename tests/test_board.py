@@ -10,6 +10,8 @@ torque -> duty path.
 
 import math
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from scipy import signal
@@ -304,6 +306,28 @@ def test_duty_and_direction_give_the_wrappers_torque(arm2, built):
         assert not status & STATUS_DRIVERS_OFF
 
 
+def test_torque_scale_commands_that_share_of_the_wrappers_torque(arm2, built, tmp_path_factory):
+    """[board] torque_scale s: the duty carries s x the wrapper's (clipped) torque, to half a PWM count; the C of
+    s = 1 is the default's; the report's notes say so."""
+    s = 0.4
+    spec, art = _emit(tmp_path_factory, arm2, {"torque_scale": s}, name="scaled")
+    assert spec.torque_scale == s and any("torque scale 0.4" in n for n in spec.notes)
+    hb = _host(spec, art, arm2.law)
+    ctrl = HostController(art)
+    counts, _ = _sinusoid_counts(spec, 50, 1.0, amp_fraction=0.1)
+    k_act = np.array(spec.actuator_constant)
+    for k, c in enumerate(counts):
+        duty, direction, status = hb.step(c)
+        u, _ = ctrl.step(hb.estimate(), hb.reference(k))
+        expected = np.clip(s * u, -k_act, k_act)
+        assert np.all(np.abs(spec.torque(duty, direction) - expected) <= 0.5 * k_act / spec.pwm_period_counts
+                      + 4 * EPS32 * k_act)
+        assert not status & STATUS_DRIVERS_OFF
+    one, one_art = _emit(tmp_path_factory, arm2, {"torque_scale": 1.0}, name="scale1")
+    default_c = (Path(built[1].out_dir) / "c" / f"{PREFIX}_board.c").read_text()
+    assert (Path(one_art.out_dir) / "c" / f"{PREFIX}_board.c").read_text() == default_c
+
+
 def _steady_counts(spec, arm2):
     return spec.counts(arm2.scenario.x0[:spec.nq])
 
@@ -432,6 +456,8 @@ def test_linear_designs_have_no_board():
     ({"inb_pins": ["PH2"]}, "inb_pins", "one per joint"),
     ({"inb_pins": ["PH2", "PE2"]}, "inb_pins", "used twice"),
     ({"safe_state": "float"}, "safe_state", "not an allowed value"),
+    ({"torque_scale": 1.5}, "torque_scale", "above the range.*at most 1: it can only reduce"),
+    ({"torque_scale": 0.0}, "torque_scale", "below the range"),
     ({"adc_channels": [0, 4]}, "adc_channels", "NMI"),
     ({"adc_channels": [0, 0]}, "adc_channels", "used twice"),
     ({"cutoff_hz": 600.0}, "cutoff_hz", "half the loop rate"),

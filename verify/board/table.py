@@ -71,6 +71,10 @@ BOARD_OPTIONS = Schema(
     Option("actuator_constant", None, "N m", "joint torque per unit duty, per joint (default: the URDF effort "
            "limit, so that full duty gives the joint's torque limit; ours)", kind="vector", low=0.0,
            low_open=True),
+    Option("torque_scale", 1.0, "-", "bring-up: every joint's commanded torque is multiplied by this before "
+           "torque -> duty, for the first motion of a new rig (docs/BRING_UP.md); the loops are verified with the "
+           "scaled torque; at most 1: it can only reduce the torque (more torque per duty is actuator_constant) "
+           "(ours: 1, the law's own torque)", low=0.0, low_open=True, high=1.0),
     Option("estimator", "filtered_difference", "-", "velocity estimate from the measured angles (the rig "
            "measures no velocity): a first-order filtered difference or an alpha-beta tracker", kind="str",
            choices=("filtered_difference", "alpha_beta")),
@@ -307,6 +311,11 @@ def board_spec(table: dict, plant, law, *, reference, duration: float) -> cb.Boa
     if beta is not None and beta >= 4 - 2 * alpha:
         _fail("beta", beta, f"the alpha-beta tracker is unstable for beta >= 4 - 2 alpha = {4 - 2 * alpha:g}")
 
+    scale = float(opt["torque_scale"])
+    if scale < 1.0:
+        notes.append(f"Bring-up torque scale {scale:g}: the drivers get {scale:g} x the law's torque (torque -> "
+                     f"duty divides by actuator_constant / {scale:g}); every loop of this build runs with it.")
+
     ref = _reference(reference, law, duration, opt["reference_storage"])
     notes.append(f"Measured: the joint angles, by potentiometers on the 12-bit ADC, counts "
                  f"{[int(c) for c in c_min]} at q_min and {[int(c) for c in c_max]} at q_max "
@@ -332,7 +341,7 @@ def board_spec(table: dict, plant, law, *, reference, duration: float) -> cb.Boa
         pwm_outputs=outputs, pwm_generators=tuple(x // 2 for x in outputs), dir_pins=dir_pins,
         enable_pins=enable_pins, actuator_constant=tuple(float(k) for k in k_act), estimator=est,
         cutoff_hz=cutoff, alpha=alpha, beta=beta, reference=ref, notes=tuple(notes),
-        output_timing=opt["output_timing"], inb_pins=inb_pins, safe_state=opt["safe_state"])
+        output_timing=opt["output_timing"], inb_pins=inb_pins, safe_state=opt["safe_state"], torque_scale=scale)
 
 
 # ------------------------------------------------------------------------------------------------
