@@ -321,6 +321,10 @@ class BoardSpec:
     torque_scale : float
         Bring-up scale, 0 < s <= 1: torque -> duty commands s x the law's torque
         (duty = s |u| / actuator_constant); 1 outside bring-up.
+    telemetry_hz : float or None
+        Frames per second on UART0 (:mod:`codegen.telemetry`; None: its default rate, 0: none).
+    telemetry_baud : int
+        UART0's baud rate.
     """
 
     nq: int
@@ -358,6 +362,8 @@ class BoardSpec:
     inb_pins: tuple = ()
     safe_state: str = "coast"
     torque_scale: float = 1.0
+    telemetry_hz: float | None = None
+    telemetry_baud: int = 115200
 
     def __post_init__(self):
         n = self.nq
@@ -483,6 +489,7 @@ class BoardSpec:
                           "beta": self.beta},
             "output_timing": self.output_timing,
             "safe_state": self.safe_state,
+            "telemetry": {"hz": self.telemetry_hz, "baud": self.telemetry_baud},
             "reference": self.reference.summary(),
         }
 

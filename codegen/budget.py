@@ -411,6 +411,38 @@ def step_counts(out_dir, prefix, samples):
                 cycles_0ws=int(worst[3]), samples=len(samples))
 
 
+def telemetry_counts(out_dir, prefix, sample):
+    """Cycles of the telemetry thread's worst wake-up (:mod:`codegen.telemetry`): a frame built and the FIFO fed.
+
+    The image boots, runs one loop step on ``sample`` (a frame's step: the
+    handler's snapshot is part of ``cycles_per_step``), then its thread's
+    ``<prefix>_telemetry_poll`` once, which builds the frame (certificate
+    margin, CRC) into the ring and writes the first 16 bytes into UART0's FIFO.
+    None when the image sends no telemetry.
+
+    Returns
+    -------
+    dict or None
+        ``cycles`` (with the flash wait states), ``cycles_0ws``, ``instructions``.
+    """
+    from .cycles import CycleModel
+
+    elf = os.path.join(out_dir, "firmware", f"{prefix}.elf")
+    emu = Tm4c1294(elf)
+    if f"{prefix}_telemetry_poll" not in emu.symbols:
+        return None
+    if not emu.boot()["loop_started"]:
+        raise BudgetError(f"{prefix}.elf: the loop did not start in emulation")
+    model = CycleModel(emu._mu, elf)
+    emu.adc_counts = [int(c) for c in sample]
+    emu.call(f"{prefix}_loop_step")
+    model.take()
+    _, n, _ = emu.call(f"{prefix}_telemetry_poll")
+    c = model.take()
+    return dict(cycles=int(c.get("cycles", 0)), cycles_0ws=int(c.get("cycles_0ws", 0)), instructions=int(n),
+                bytes_to_uart=len(emu.uart0.sent))
+
+
 def _worse(a, b):
     """The costlier of two (instructions, branches, cycles, cycles_0ws) by the model's cycles."""
     if a is None or b[2] > a[2]:
@@ -502,13 +534,26 @@ def compute(out_dir, prefix, *, samples):
     period_cycles = int(man["systick"]["cycles"])
     stack = stack_usage(out_dir, prefix)
     mem = memory(out_dir, prefix, stack["stack_bytes"])
+    samples = list(samples)
     counts = step_counts(out_dir, prefix, samples)
+    tele = telemetry_counts(out_dir, prefix, samples[0])
     nq_adc = _adc_channels(out_dir, prefix)
     cyc = step_cycles(counts, adc_channels=nq_adc)
     limits = dict(stack_bytes=render.STACK_BYTES,
                   flash_bytes=_FLASH[1], sram_bytes=_SRAM[1], load_pct=LOAD_LIMIT_PCT,
                   cycles_per_step=int(period_cycles * LOAD_LIMIT_PCT / 100.0))
-    return dict(
+    extra = {}
+    if tele is not None:
+        # the thread's wake-up runs after the handler returns, in the same period: both fit in it
+        busy = cyc["cycles_high"] + tele["cycles"] + EXCEPTION_CYCLES_HIGH
+        extra["telemetry"] = dict(
+            tele, handler="the snapshot of a frame's step is in cycles_per_step (the handler, after the outputs)",
+            thread="a wake-up that builds a frame and feeds the FIFO; it never delays the step (the handler "
+                   "preempts it)",
+            period_load_pct=round(100.0 * busy / period_cycles, 3))
+        extra["telemetry_load_pct"] = extra["telemetry"]["period_load_pct"]
+        limits["telemetry_load_pct"] = 100.0
+    return dict(**extra,
         stack_bytes=stack["stack_bytes"], flash_bytes=mem["flash_bytes"],
         sram_bytes=mem["sram_bytes"], cycles_per_step=cyc["cycles_high"],
         load_pct=round(100.0 * cyc["cycles_high"] / period_cycles, 3),
@@ -541,9 +586,12 @@ def misses(budget):
         every budget is met.
     """
     units = dict(stack_bytes="bytes", flash_bytes="bytes", sram_bytes="bytes",
-                 cycles_per_step="cycles", load_pct="% of the period")
+                 cycles_per_step="cycles", load_pct="% of the period",
+                 telemetry_load_pct="% of the period (step, then the telemetry thread's frame)")
     out = []
     for key, unit in units.items():
+        if key not in budget:
+            continue
         val, lim = budget[key], budget["limits"][key]
         if val > lim:
             share = f", {100.0 * (val - lim) / lim:.1f} %" if lim > 0 else ""

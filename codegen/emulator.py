@@ -71,6 +71,10 @@ no block -- raises :class:`EmulatorError` naming the address):
 * GPIO ports A-Q (AHB): DATA masked by address bits 9:2, DIR, AFSEL, DEN,
   AMSEL, PCTL, LOCK/CR (commit only when unlocked); :meth:`Tm4c1294.pin`
   says whether a pin is driven and at which level.
+* UART0 (the debugger's virtual COM port): IBRD/FBRD/LCRH/CTL/CC as
+  storage, DR into a 16-byte transmit FIFO drained at the programmed baud
+  rate on the instruction clock, FR (TXFF, TXFE, BUSY); the bytes reach
+  :attr:`Tm4c1294.uart0` ``sent`` only when PA1 is routed to U0TX.
 * WDT0: LOAD, VALUE (counts the instruction clock), CTL, ICR (reload), RIS,
   MIS, TEST, LOCK (writes ignored while locked). The first time-out sets
   RIS and raises the NMI (CTL.INTTYPE); the second with RIS still set and
@@ -100,6 +104,7 @@ __all__ = ["EmulatorError", "Tm4c1294", "clock_library", "EXCEPTION_ENTRY_CYCLES
 FLASH = (0x00000000, 1024 * 1024)
 SRAM = (0x20000000, 256 * 1024)
 _WDT0 = 0x40000000
+_UART0 = 0x4000C000
 _PWM0 = 0x40028000
 _ADC0 = 0x40038000
 _GPIO_AHB = 0x40058000
@@ -352,6 +357,96 @@ class _Pwm0:
         self.regs[off] = value
 
 
+class _Uart0:
+    """UART0's transmitter on the instruction clock (see the module docstring).
+
+    Every byte written to DR starts when the shift register is free (at once
+    when it is idle) and takes 10 bit times (8N1) of 16 x (IBRD + FBRD / 64)
+    system clocks; the FIFO holds the written bytes that have not started, 16
+    at most (FR.TXFF). A byte written while the FIFO is full is lost
+    (:attr:`lost`); one written while PA1 is not routed to U0TX reaches no
+    pin (:attr:`unrouted`). :attr:`sent` is ``[(byte, cycle its stop bit
+    ends)]``: what the debugger's virtual COM port receives.
+    """
+
+    DR, RSR, FR, IBRD, FBRD, LCRH, CTL, IFLS, IM, RIS, MIS, ICR, CC = (0x000, 0x004, 0x018, 0x024, 0x028, 0x02C,
+                                                                    0x030, 0x034, 0x038, 0x03C, 0x040, 0x044,
+                                                                    0xFC8)
+    DEPTH = 16
+
+    def __init__(self, emu):
+        self.emu = emu
+        self.sent = []
+        self.lost = 0
+        self.unrouted = 0
+        self.reset()
+
+    def reset(self):
+        self.regs = {self.CTL: 0x300, self.IFLS: 0x12}
+        self.starts = []  # start cycles of the bytes not yet started or in the shift register
+        self.busy_until = 0.0
+
+    def byte_cycles(self):
+        ibrd, fbrd = self.regs.get(self.IBRD, 0), self.regs.get(self.FBRD, 0)
+        if ibrd == 0:
+            raise EmulatorError("UART0 written with IBRD = 0 (no baud rate)")
+        return 10 * 16 * (ibrd + fbrd / 64.0)  # UARTCC = 0: the baud clock is the system clock, the core's
+
+    @property
+    def baud(self):
+        ibrd, fbrd = self.regs.get(self.IBRD, 0), self.regs.get(self.FBRD, 0)
+        return None if ibrd == 0 else (self.emu.sysclk_hz or _PIOSC_HZ) / (16 * (ibrd + fbrd / 64.0))
+
+    def _waiting(self):
+        now = self.emu.cycles
+        self.starts = [t for t in self.starts if t > now]
+        return len(self.starts)
+
+    def read(self, off):
+        if off == self.FR:
+            now = self.emu.cycles
+            n = self._waiting()
+            return (0x20 if n >= self.DEPTH else 0) | (0x80 if n == 0 else 0) | (0x08 if self.busy_until > now else 0) \
+                | 0x10  # RXFE: nothing is received
+        if off == self.DR:
+            return 0
+        if off in self.regs or off in (self.RSR, self.IBRD, self.FBRD, self.LCRH, self.IM, self.RIS, self.MIS,
+                                       self.CC):
+            return self.regs.get(off, 0)
+        _unmodelled("UART0", _UART0, off, "read")
+
+    def write(self, off, value):
+        if off == self.DR:
+            ctl, lcrh = self.regs.get(self.CTL, 0), self.regs.get(self.LCRH, 0)
+            if not (ctl & 0x1 and ctl & 0x100):
+                raise EmulatorError(f"UART0 DR written with CTL {ctl:#x}: UARTEN and TXE not both set")
+            if lcrh & 0x60 != 0x60 or lcrh & 0x0E:
+                raise EmulatorError(f"UART0 LCRH {lcrh:#x}: only 8 data bits, no parity, 1 stop bit are modelled")
+            if self._waiting() >= (self.DEPTH if lcrh & 0x10 else 1):
+                self.lost += 1
+                return
+            if not self.emu._pin_routed("PA1", 1):
+                self.unrouted += 1
+                return
+            now = self.emu.cycles
+            start = max(self.busy_until, now)
+            self.busy_until = start + self.byte_cycles()
+            self.starts.append(start)
+            self.sent.append((value & 0xFF, self.busy_until))
+            return
+        if off in (self.RSR, self.ICR):
+            return
+        if off in (self.IBRD, self.FBRD, self.LCRH, self.CTL, self.IFLS, self.IM, self.CC):
+            self.regs[off] = value
+            return
+        _unmodelled("UART0", _UART0, off, "write")
+
+    def received(self, until=None):
+        """The bytes whose stop bit has ended by cycle ``until`` (default: now)."""
+        t = self.emu.cycles if until is None else until
+        return bytes(b for b, end in self.sent if end <= t)
+
+
 class _Gpio:
     """One GPIO port (AHB aperture)."""
 
@@ -443,9 +538,11 @@ class Tm4c1294:
         mu.mem_map(FLASH[0], FLASH[1], uc.UC_PROT_READ | uc.UC_PROT_EXEC)
         mu.mem_map(SRAM[0], SRAM[1], uc.UC_PROT_ALL)
         self._wdt = _Wdt0(self)
+        self._uart0 = _Uart0(self)
         self._pwm = _Pwm0()
         self._gpio = {c: _Gpio(c) for c in _GPIO_PORTS}
         self._mmio(mu, _WDT0, "WDT0", self._wdt.read, self._wdt.write)
+        self._mmio(mu, _UART0, "UART0", self._uart0.read, self._uart0.write)
         self._mmio(mu, _PWM0, "PWM0", self._pwm.read, self._pwm.write)
         self._mmio(mu, _ADC0, "ADC0", self._adc_read, self._adc_write)
         for g in self._gpio.values():
@@ -557,6 +654,7 @@ class Tm4c1294:
         self.adc_ostat = 0
         self.adc_regs = {}
         self._wdt.reset()
+        self._uart0.reset()
         self._pwm.reset()
         for g in self._gpio.values():
             g.reset()
@@ -899,6 +997,10 @@ class Tm4c1294:
         # The return branch to the stop address is not part of the call's cost.
         return mu.reg_read(arm.UC_ARM_REG_R0), self.instructions, max(self.branches - 1, 0)
 
+    def float_result_bits(self) -> bytes:
+        """The 4 bytes of S0: a float function's result after :meth:`call` (AAPCS-VFP, the hard-float ABI)."""
+        return struct.pack("<I", self._mu.reg_read(self._arm.UC_ARM_REG_S0) & 0xFFFFFFFF)
+
     # -- the whole image on the instruction clock
     @property
     def systick_enabled_at(self):
@@ -1097,6 +1199,17 @@ class Tm4c1294:
         b = int(name[2])
         driven = g.bit(0x400, b) and g.bit(0x51C, b) and not g.bit(0x420, b)
         return driven, bool(g.data >> b & 1)
+
+    def _pin_routed(self, pin, pctl):
+        """``pin`` is a digital pin of its alternate function ``pctl`` (AFSEL, DEN, GPIOPCTL)."""
+        g = self._gpio[pin[1]]
+        b = int(pin[2])
+        return g.bit(0x420, b) and g.bit(0x51C, b) and (g.regs.get(0x52C, 0) >> (4 * b)) & 0xF == pctl
+
+    @property
+    def uart0(self):
+        """The UART0 model: ``sent`` bytes with their times, ``received()``, ``baud``, ``lost``, ``unrouted``."""
+        return self._uart0
 
     def pwm_duty(self, output, pin):
         """Duty in [0, 1] of M0PWM``output`` on ``pin`` (e.g. ``"PF1"``) as the pin carries it.

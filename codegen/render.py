@@ -229,6 +229,8 @@ BOARD_ATTRIBUTES = {
     "counts_at_max": "ADC counts at q_max per joint (QEMU smoke build only)",
     "output_timing": "'end_of_step' (the step's duty written as soon as it ends) or 'next_tick' (written at "
                      "the start of the next step: a period of latency)",
+    "telemetry_hz": "frames per second on UART0 (None: the default rate of codegen.telemetry.plan; 0: none)",
+    "telemetry_baud": "UART0 baud rate (a standard rate of codegen.telemetry.BAUD_RATES)",
 }
 #: The seed 003 rig drives VNH5019-class H-bridges with PWM above 20 kHz
 #: (seed 003; the issue's board layer): below that the drive is audible.
@@ -418,6 +420,28 @@ def io_context(board, *, period_cycles, cpu_hz=CPU_HZ):
     return dict(has_board=True, io=io)
 
 
+def telemetry_context(board, *, rate_hz, has_certificate, cpu_hz=CPU_HZ):
+    """Template context of the telemetry frames on UART0 (:mod:`codegen.telemetry`): ``tele`` (None: none)."""
+    from . import telemetry
+
+    if board is None:
+        return dict(tele=None)
+    nq = len(tuple(board.adc_channels))
+    plan = telemetry.plan(nq=nq, has_margin=has_certificate, rate_hz=rate_hz, telemetry_hz=board.telemetry_hz,
+                          baud=int(board.telemetry_baud))
+    if not plan["enabled"]:
+        return dict(tele=None)
+    ibrd, fbrd, actual = telemetry.uart_divisors(plan["baud"], cpu_hz)
+    ring = 256
+    while ring < 2 * plan["frame_bytes"]:
+        ring *= 2
+    table = [f"0x{c:04X}u" for c in telemetry.crc_table()]
+    return dict(tele=dict(plan, version=telemetry.FRAME_VERSION, has_margin=bool(has_certificate),
+                          calibration=False, ibrd=ibrd, fbrd=fbrd, baud_actual_repr=f"{actual:.6g}",
+                          hz_repr=f"{plan['hz']:.6g}", ring_bytes=ring,
+                          crc_rows=[", ".join(table[i:i + 8]) for i in range(0, 256, 8)]))
+
+
 def context(spec, digest, board=None):
     """Template context for ``spec`` with source digest ``digest``.
 
@@ -481,6 +505,7 @@ def context(spec, digest, board=None):
         n_irq=N_IRQ, irq_rows=irq_rows, stack_bytes=STACK_BYTES,
         clock=clock_plan(CPU_HZ, XTAL_HZ),
         **io_context(board, period_cycles=sched["cycles"], cpu_hz=CPU_HZ),
+        **telemetry_context(board, rate_hz=rate, has_certificate=spec.certificate is not None),
         **wrapper_context(spec),  # z range, status flags, recovery (codegen.spec)
     ), sched
 
@@ -509,6 +534,10 @@ def firmware_sources(ctx, root):
         render("tm4c129_io.h.j2", ctx, os.path.join(fw_dir, f"{p}_io.h"))
         render("tm4c129_io.c.j2", ctx, os.path.join(fw_dir, f"{p}_io.c"))
         sources.append((f"firmware/{p}_io.c", False))
+    if ctx.get("tele"):
+        render("telemetry.h.j2", ctx, os.path.join(fw_dir, f"{p}_telemetry.h"))
+        render("telemetry.c.j2", ctx, os.path.join(fw_dir, f"{p}_telemetry.c"))
+        sources.append((f"firmware/{p}_telemetry.c", False))
     return sources
 
 

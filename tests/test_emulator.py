@@ -199,7 +199,8 @@ def _probe(emu, code):
 
 @NEED_ARM
 @pytest.mark.parametrize("address, words", [
-    (0x4000C000, ["0x4000c000", "unmapped"]),                  # UART0: no model
+    (0x4000D000, ["0x4000d000", "unmapped"]),                  # UART1: no model (UART0 is the telemetry's)
+    (0x4000C800, ["0x4000c800", "UART0 + 0x800", "not modelled"]),  # UART0, no such register
     (0x40028800, ["0x40028800", "PWM0 + 0x800", "not modelled"]),  # PWM0, no such register
     (0x400FE06C, ["0x400fe06c", "System Control + 0x06c"]),      # an unmodelled System Control register
 ])

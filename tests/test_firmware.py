@@ -56,6 +56,9 @@ class Board:
     inb_pins: tuple = ("PH2", "PN2")
     enable_pins: tuple = ("PM0", "PM1")
     safe_state: str = "coast"
+    # the stand-in board layer below has no x or u for a frame: no telemetry (tests/test_firmware_loop.py has it)
+    telemetry_hz: float = 0.0
+    telemetry_baud: int = 115200
     counts_at_min: tuple = (COUNTS_MIN, COUNTS_MIN)
     counts_at_max: tuple = (COUNTS_MAX, COUNTS_MAX)
     output_timing: str = "next_tick"

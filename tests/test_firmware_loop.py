@@ -15,6 +15,7 @@ import pytest
 
 import codegen
 from codegen import budget
+from codegen.board import HostBoard
 from codegen.emulator import Tm4c1294
 from verify.board import table as board_mod, firmware_loop
 from verify.driver import pipeline
@@ -180,3 +181,62 @@ def test_gate_in_the_pipeline_shape(built):
     assert [c.name for c in checks] == ["firmware_in_the_loop"] and checks[0].passed
     assert m["window_s"] == pytest.approx(0.05) and m["samples"] == 50
     assert "difference_from_measured_loop" in m
+
+
+# ------------------------------------------------------------------------------------------------
+# telemetry on UART0
+
+
+def _run_keeping_the_emulator(built):
+    st, spec, art, host = built
+    kept = {}
+
+    def make(elf):
+        kept["emu"] = Tm4c1294(elf)
+        return kept["emu"]
+
+    res = firmware_loop.run(art, spec, st.scenario, host=host, emulator=make)
+    return res, kept["emu"]
+
+
+def test_every_telemetry_frame_is_the_emulated_state_of_its_step(built):
+    """Every frame the image sends over UART0 decodes (CRC, version, length), comes every decimation-th step with
+    none dropped, and holds that step's counts, q, v, u, status, fault and certificate margin bit for bit as the
+    image's memory has them (verify.board.firmware_loop.TelemetryWatch); independently of the image, the counts
+    are those the harness fed the ADC and q is the host build's calibration of them, bit for bit."""
+    from codegen import telemetry
+
+    st, spec, art, host = built
+    res, emu = _run_keeping_the_emulator(built)
+    t = res.metrics["telemetry"]
+    assert res.metrics["pass"], res.metrics["failures"]
+    n_steps = st.scenario.n_steps()
+    assert t["enabled"] and t["mismatched_frames"] == 0 and t["dropped"] == 0 and t["uart_bytes_lost"] == 0
+    assert t["frames_decoded"] + t["in_flight_at_end"] == t["frames_built"] == -(-n_steps // t["decimation"])
+    assert t["margins_compared"] == t["frames_decoded"] - 1  # the certificate's, at every frame but step 0's
+    assert abs(t["uart_baud"] / spec.telemetry_baud - 1) < 0.01  # the divisors give the baud rate asked
+    frames, info = telemetry.decode(emu.uart0.received())
+    assert len(frames) == t["frames_decoded"] and not info["bad_crc"]
+    hb = HostBoard(art.host_lib, art.prefix, spec, nx=2 * spec.nq, nr=st.law.nr)
+    for f in frames:
+        q, _ = hb.measure(f.counts)
+        assert q.astype(np.float32).tobytes() == f.q.tobytes(), f.seq
+    assert np.ptp([f.q[0] for f in frames]) > 0 and any(np.any(f.u != 0) for f in frames)  # the arm moved
+
+
+def test_telemetry_check_fails_on_a_wrong_frame_or_a_corrupted_byte(built):
+    """The comparison is not vacuous: one bit of a recorded u flipped, or one byte of the stream corrupted, fails."""
+    res, emu = _run_keeping_the_emulator(built)
+    watch = res.telemetry
+    assert watch.check()["failures"] == []
+    d = watch.check()["decimation"]
+    k = next(i for i, s in enumerate(watch.states) if (s["steps"] - 1) % d == 0 and i > 0)  # a frame's step
+    good = watch.states[k]["u"]
+    flipped = bytearray(good)
+    flipped[0] ^= 1
+    watch.states[k]["u"] = bytes(flipped)
+    assert any("differ from the emulated state" in f for f in watch.check()["failures"])
+    watch.states[k]["u"] = good
+    b, end = emu.uart0.sent[len(emu.uart0.sent) // 2]
+    emu.uart0.sent[len(emu.uart0.sent) // 2] = (b ^ 0x40, end)
+    assert any("did not decode cleanly" in f for f in watch.check()["failures"])

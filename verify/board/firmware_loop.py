@@ -37,6 +37,7 @@ and one-sample delay) sample by sample; see :data:`FIL_ANGLE_COUNTS`.
 from __future__ import annotations
 
 import json
+import struct
 import time
 from dataclasses import dataclass
 
@@ -82,12 +83,15 @@ class FirmwareLoopRun:
     systick_log : list of (int, float, float)
         Per SysTick handler run: tick number, the cycle of the tick, the
         cycle of its exception return (:attr:`codegen.emulator.Tm4c1294.systick_log`).
+    telemetry : TelemetryWatch or None
+        The image's state after each period and its frames' check (``metrics["telemetry"]``).
     """
 
     metrics: dict
     trajectory: Trajectory | None
     host: Trajectory
     systick_log: list = ()
+    telemetry: object = None
 
 
 def actuator_torque(emu: Tm4c1294, spec) -> tuple[np.ndarray, dict]:
@@ -125,6 +129,119 @@ def actuator_torque(emu: Tm4c1294, spec) -> tuple[np.ndarray, dict]:
     tau = np.where(enabled & ~braking, spec.torque(duty, direction), 0.0)
     return tau, {"duty": duty, "dir": direction, "inb": inb, "enabled": enabled, "braking": braking,
                  "undriven_dir": undriven}
+
+
+class TelemetryWatch:
+    """The image's telemetry frames (:mod:`codegen.telemetry`) against its emulated state, bit for bit.
+
+    After each period :meth:`record` keeps what the step left in the image's
+    memory: the counts it read (``<p>_counts``), the board's x and u (through
+    ``<p>_board_offsets``), the law's z (the board struct starts with the
+    wrapper state, which starts with z), ``<p>_last_status`` and
+    ``<p>_fw_fault``, and the counts the harness connected to the ADC.
+    :meth:`check` decodes every byte UART0 sent and compares each frame with
+    the state of its step: counts, q, v, u, status and fault bit for bit, the
+    counts also with the harness's; the margin bit for bit with the image's
+    own ``<p>_certificate`` called on the step's x, r(k) (``<p>_board_reference``)
+    and z before it; no frame missing between the first and the last, none
+    dropped, no byte lost in the FIFO.
+    """
+
+    def __init__(self, emu, spec, prefix):
+        self.emu, self.spec, self.p = emu, spec, prefix
+        self.enabled = f"{prefix}_telemetry_poll" in emu.symbols
+        self.states = []
+        if self.enabled:
+            addr, _ = emu.symbols[f"{prefix}_board_offsets"]
+            self.off_x, self.off_u, self.off_k, self.board_size = struct.unpack("<4I", emu.mem_read(addr, 16))
+            self.board_addr = emu.symbols[f"{prefix}_board"][0]
+            self.counts_addr = emu.symbols[f"{prefix}_counts"][0]
+
+    def record(self, fed_counts):
+        if not self.enabled:
+            return
+        e, n = self.emu, self.spec.nq
+        raw = e.mem_read(self.board_addr, self.board_size)
+        self.states.append({
+            "steps": e.read_u32(f"{self.p}_steps"),
+            "counts": np.frombuffer(e.mem_read(self.counts_addr, 2 * n), "<u2").copy(),
+            "fed": np.asarray(fed_counts, dtype=np.uint16).copy(),
+            "x": raw[self.off_x:self.off_x + 8 * n], "u": raw[self.off_u:self.off_u + 4 * n],
+            "z_after": raw[:self.off_x], "k_after": struct.unpack_from("<I", raw, self.off_k)[0],
+            "status": e.read_u32(f"{self.p}_last_status"), "fault": e.read_u32(f"{self.p}_fw_fault")})
+
+    def check(self) -> dict:
+        from codegen import telemetry
+
+        if not self.enabled:
+            return {"enabled": False, "failures": []}
+        e, n, fails = self.emu, self.spec.nq, []
+        frames, info = telemetry.decode(e.uart0.received())
+        by_step = {s["steps"] - 1: (i, s) for i, s in enumerate(self.states)}
+        mismatched = []
+        margins = 0
+        for f in frames:
+            if f.seq not in by_step:
+                mismatched.append(f"frame of step {f.seq}: no such step was run")
+                continue
+            i, s = by_step[f.seq]
+            want = {"counts": s["counts"].tobytes(), "q": s["x"][:4 * n], "v": s["x"][4 * n:],
+                    "u": s["u"]}
+            got = {"counts": f.counts.astype("<u2").tobytes(), "q": f.q.astype("<f4").tobytes(),
+                   "v": f.v.astype("<f4").tobytes(), "u": f.u.astype("<f4").tobytes()}
+            bad = [k for k in want if want[k] != got[k]]
+            if not np.array_equal(f.counts, s["fed"]):
+                bad.append("counts (as the harness fed the ADC)")
+            if (f.status, f.fault) != (s["status"], s["fault"]):
+                bad.append("status/fault")
+            if f.margin is not None and i > 0:  # z before the step: the state the previous period left
+                margins += 1
+                if self._margin(f, s, self.states[i - 1]["z_after"]) != f.margin.tobytes():
+                    bad.append("margin")
+            if bad:
+                mismatched.append(f"frame of step {f.seq}: {', '.join(bad)} differ from the image's state")
+        seqs = [f.seq for f in frames]
+        d = self._decimation()
+        built = e.read_u32(f"{self.p}_telemetry_frames")
+        frame_bytes = telemetry.frame_bytes(n, bool(frames and frames[0].margin is not None))
+        in_flight = built - len(frames)
+        ring = 2 * frame_bytes  # at least this much ring and the FIFO may still hold frames at the end
+        if mismatched:
+            fails.append(f"telemetry: {len(mismatched)} frame(s) differ from the emulated state: {mismatched[0]}")
+        if seqs != list(range(0, d * len(seqs), d)):
+            fails.append(f"telemetry: frames of steps {seqs[:6]}...: not every {d}th step from 0")
+        if info["bad_crc"] or info["bad_header"] or info["skipped_bytes"]:
+            fails.append(f"telemetry: the stream did not decode cleanly: {info}")
+        dropped = frames[-1].dropped if frames else 0
+        if dropped or e.uart0.lost or e.uart0.unrouted:
+            fails.append(f"telemetry: {dropped} frame(s) dropped, {e.uart0.lost} byte(s) lost in the FIFO, "
+                         f"{e.uart0.unrouted} byte(s) sent with PA1 not routed to UART0")
+        if self.states and not frames:
+            fails.append("telemetry: no frame reached the virtual COM port")
+        if in_flight < 0 or in_flight * frame_bytes > 4 * ring + telemetry.FIFO_BYTES:
+            fails.append(f"telemetry: {built} frames built, {len(frames)} received")
+        return {"enabled": True, "frames_decoded": len(frames), "frames_built": built, "in_flight_at_end": in_flight,
+                "decimation": d, "frame_bytes": frame_bytes, "margins_compared": margins,
+                "mismatched_frames": len(mismatched), "dropped": dropped, "bytes": len(e.uart0.received()),
+                "uart_baud": e.uart0.baud, "uart_bytes_lost": e.uart0.lost, "failures": fails}
+
+    def _decimation(self) -> int:
+        from codegen import telemetry
+
+        sp = self.spec
+        return telemetry.plan(nq=sp.nq, has_margin=f"{self.p}_certificate" in self.emu.symbols, rate_hz=sp.rate_hz,
+                              telemetry_hz=sp.telemetry_hz, baud=sp.telemetry_baud)["decimation"]
+
+    def _margin(self, f, s, z_before) -> bytes:
+        """The image's own certificate at the frame's x, r(k) and z (called in the emulator after the run)."""
+        e, n, p = self.emu, self.spec.nq, self.p
+        base = e.initial_sp - 8192
+        x_at, r_at, z_at = base, base + 256, base + 512
+        e.mem_write(x_at, s["x"])
+        e.call(f"{p}_board_reference", s["k_after"] - 1, r_at)
+        e.mem_write(z_at, z_before)
+        e.call(f"{p}_certificate", x_at, r_at, z_at)
+        return e.float_result_bits()
 
 
 def host_run(art, spec, scenario, n_steps=None) -> Trajectory:
@@ -213,6 +330,7 @@ def run(art, spec, scenario, *, n_steps: int | None = None, host: Trajectory | N
     sim = sim.with_switch_at(spec.switch_at) if spec.switch_at is not None else sim
     split = spec.switch_at is not None
     on_pins = np.zeros(n)
+    watch = TelemetryWatch(emu, spec, p)
     try:
         emu.run_until(first)
         for k in range(N):
@@ -220,6 +338,7 @@ def run(art, spec, scenario, *, n_steps: int | None = None, host: Trajectory | N
             counts = spec.counts(sim.measure(x)[:n])
             emu.analog_inputs = {ch: int(c) for ch, c in zip(channels, counts)}
             emu.run_until(first + round((k + 1) * period_cycles))
+            watch.record(counts)
             tau, _ = actuator_torque(emu, spec)
             x_next = sim.step(x, np.concatenate([on_pins, tau]) if split else tau, t)
             on_pins = tau
@@ -243,6 +362,8 @@ def run(art, spec, scenario, *, n_steps: int | None = None, host: Trajectory | N
                       r=np.array(rs), u=np.array(us).reshape(K, n), status=np.array(st, dtype=int),
                       desired=np.array(ds), output=np.array(outs), disturbance=np.array(dists), period=T)
     metrics.update(_figures(emu, spec, art, traj, host, K, N, period_cycles))
+    metrics["telemetry"] = watch.check()
+    metrics["failures"] += metrics["telemetry"].pop("failures")
     metrics["emulation_s"] = round(elapsed, 3)
     metrics["emulation_us_per_step"] = round(1e6 * elapsed / max(K, 1), 1)
     fails = metrics["failures"]
@@ -271,7 +392,7 @@ def run(art, spec, scenario, *, n_steps: int | None = None, host: Trajectory | N
         fails.append(f"fw_fault {metrics['fw_fault']:#010x} while the host loop "
                      + ("put the drivers off" if host_off else "kept the drivers on"))
     metrics["pass"] = not fails
-    return FirmwareLoopRun(metrics, traj if K else None, host, list(emu.systick_log))
+    return FirmwareLoopRun(metrics, traj if K else None, host, list(emu.systick_log), watch)
 
 
 def _figures(emu, spec, art, traj, host, K, N, period_cycles) -> dict:

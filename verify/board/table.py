@@ -75,6 +75,11 @@ BOARD_OPTIONS = Schema(
            "torque -> duty, for the first motion of a new rig (docs/BRING_UP.md); the loops are verified with the "
            "scaled torque; at most 1: it can only reduce the torque (more torque per duty is actuator_constant) "
            "(ours: 1, the law's own torque)", low=0.0, low_open=True, high=1.0),
+    Option("telemetry_hz", None, "Hz", "telemetry frames per second on UART0, the debugger's virtual COM port "
+           "(docs/TELEMETRY.md): the loop rate over a whole number of steps, within what the line carries; "
+           "0: none (default: the largest rate up to 50 Hz that does, ours: a smooth live plot)", low=0.0),
+    Option("telemetry_baud", 115200, "baud", "UART0's baud rate, 8N1: a standard rate (9600 .. 921600); "
+           "115200 is every serial terminal's usual rate (ours)", kind="int", low=9600, high=921600),
     Option("estimator", "filtered_difference", "-", "velocity estimate from the measured angles (the rig "
            "measures no velocity): a first-order filtered difference or an alpha-beta tracker", kind="str",
            choices=("filtered_difference", "alpha_beta")),
@@ -316,6 +321,19 @@ def board_spec(table: dict, plant, law, *, reference, duration: float) -> cb.Boa
         notes.append(f"Bring-up torque scale {scale:g}: the drivers get {scale:g} x the law's torque (torque -> "
                      f"duty divides by actuator_constant / {scale:g}); every loop of this build runs with it.")
 
+    from codegen import telemetry
+
+    try:
+        tele = telemetry.plan(nq=n, has_margin=getattr(law, "certificate", None) is not None, rate_hz=rate,
+                              telemetry_hz=opt["telemetry_hz"], baud=int(opt["telemetry_baud"]))
+    except ValueError as exc:
+        key = "telemetry_baud" if str(exc).startswith("telemetry_baud") else "telemetry_hz"
+        _fail(key, table.get(key), str(exc))
+    notes.append(f"Telemetry on UART0 (the debugger's virtual COM port, docs/TELEMETRY.md): {tele['frame_bytes']}-"
+                 f"byte frames at {tele['hz']:g} Hz (every {tele['decimation']} steps), {tele['baud']} baud, "
+                 f"{100 * tele['line_share']:.0f} % of the line." if tele["enabled"] else
+                 "Telemetry: none (telemetry_hz = 0).")
+
     ref = _reference(reference, law, duration, opt["reference_storage"])
     notes.append(f"Measured: the joint angles, by potentiometers on the 12-bit ADC, counts "
                  f"{[int(c) for c in c_min]} at q_min and {[int(c) for c in c_max]} at q_max "
@@ -341,7 +359,8 @@ def board_spec(table: dict, plant, law, *, reference, duration: float) -> cb.Boa
         pwm_outputs=outputs, pwm_generators=tuple(x // 2 for x in outputs), dir_pins=dir_pins,
         enable_pins=enable_pins, actuator_constant=tuple(float(k) for k in k_act), estimator=est,
         cutoff_hz=cutoff, alpha=alpha, beta=beta, reference=ref, notes=tuple(notes),
-        output_timing=opt["output_timing"], inb_pins=inb_pins, safe_state=opt["safe_state"], torque_scale=scale)
+        output_timing=opt["output_timing"], inb_pins=inb_pins, safe_state=opt["safe_state"], torque_scale=scale,
+        telemetry_hz=opt["telemetry_hz"], telemetry_baud=int(opt["telemetry_baud"]))
 
 
 # ------------------------------------------------------------------------------------------------

@@ -7,7 +7,9 @@
 - ``docs/WIRING.md`` from the board layer's pin tables
   (:mod:`codegen.board`) and the LaunchPad's header map
   (:mod:`codegen.launchpad`): every pin of the driver interface with its
-  header position, the EN pull-down, power, ground.
+  header position, the EN pull-down, power, ground;
+- ``docs/TELEMETRY.md`` from the telemetry frame's field table
+  (:mod:`codegen.telemetry`).
 
 ``tests/test_options_doc.py`` fails when a checked-in page differs from
 what the code says (run ``make docs`` and commit the result).
@@ -33,6 +35,7 @@ DOCS_DIR = Path(__file__).resolve().parents[2] / "docs"
 DOC = DOCS_DIR / "OPTIONS.md"
 CLI_DOC = DOCS_DIR / "CLI.md"
 WIRING_DOC = DOCS_DIR / "WIRING.md"
+TELEMETRY_DOC = DOCS_DIR / "TELEMETRY.md"
 
 #: the commands a user runs, as they are typed, and the module whose ``main(argv)`` parses them
 COMMANDS = (("synth-build", "verify.driver.pipeline", "build designs: `make synth`, `make golden`"),
@@ -189,7 +192,14 @@ def render_wiring() -> str:
 
 
 #: every generated page and what writes it
-PAGES = ((DOC, render), (CLI_DOC, render_cli), (WIRING_DOC, render_wiring))
+def render_telemetry() -> str:
+    """docs/TELEMETRY.md: the telemetry frame, from codegen.telemetry's field table."""
+    from codegen import telemetry
+
+    return telemetry.markdown()
+
+
+PAGES = ((DOC, render), (CLI_DOC, render_cli), (WIRING_DOC, render_wiring), (TELEMETRY_DOC, render_telemetry))
 
 
 def main(argv=None) -> int:
