@@ -325,6 +325,9 @@ class BoardSpec:
         Frames per second on UART0 (:mod:`codegen.telemetry`; None: its default rate, 0: none).
     telemetry_baud : int
         UART0's baud rate.
+    image : {"run", "calibration"}
+        The firmware built: the loop, or the calibration image (drivers never
+        enabled, the raw counts on the telemetry: ``synth-calibrate``).
     """
 
     nq: int
@@ -364,6 +367,7 @@ class BoardSpec:
     torque_scale: float = 1.0
     telemetry_hz: float | None = None
     telemetry_baud: int = 115200
+    image: str = "run"
 
     def __post_init__(self):
         n = self.nq
@@ -382,6 +386,8 @@ class BoardSpec:
             raise ValueError(f"board: output_timing {self.output_timing!r}, one of {OUTPUT_TIMINGS}")
         if self.safe_state not in SAFE_STATES:
             raise ValueError(f"board: safe_state {self.safe_state!r}, one of {tuple(SAFE_STATES)}")
+        if self.image not in ("run", "calibration"):
+            raise ValueError(f"board: image {self.image!r}: 'run' or 'calibration'")
         if not 0.0 < self.torque_scale <= 1.0:
             raise ValueError(f"board: torque_scale {self.torque_scale!r}: 0 < s <= 1 (a bring-up scale only "
                              "reduces the torque)")
@@ -489,7 +495,7 @@ class BoardSpec:
                           "beta": self.beta},
             "output_timing": self.output_timing,
             "safe_state": self.safe_state,
-            "telemetry": {"hz": self.telemetry_hz, "baud": self.telemetry_baud},
+            "telemetry": {"hz": self.telemetry_hz, "baud": self.telemetry_baud}, "image": self.image,
             "reference": self.reference.summary(),
         }
 

@@ -231,6 +231,7 @@ BOARD_ATTRIBUTES = {
                      "the start of the next step: a period of latency)",
     "telemetry_hz": "frames per second on UART0 (None: the default rate of codegen.telemetry.plan; 0: none)",
     "telemetry_baud": "UART0 baud rate (a standard rate of codegen.telemetry.BAUD_RATES)",
+    "image": "'run' (the loop) or 'calibration' (the drivers never enabled, the raw counts on the telemetry)",
 }
 #: The seed 003 rig drives VNH5019-class H-bridges with PWM above 20 kHz
 #: (seed 003; the issue's board layer): below that the drive is audible.
@@ -364,6 +365,9 @@ def io_context(board, *, period_cycles, cpu_hz=CPU_HZ):
     inbs = [_pin(n, "inb_pins") for n in _per_joint(board, "inb_pins", nq)]
     if board.safe_state not in ("coast", "brake"):
         raise ValueError(f"board safe_state {board.safe_state!r}: 'coast' or 'brake'")
+    if board.image not in ("run", "calibration"):
+        raise ValueError(f"board image {board.image!r}: 'run' or 'calibration'")
+    calibration = board.image == "calibration"
     enables = [_pin(n, "enable_pins") for n in tuple(board.enable_pins)]
     if len(enables) not in (1, nq):
         raise ValueError(f"board enable_pins: {len(enables)} entries; give one per "
@@ -416,7 +420,8 @@ def io_context(board, *, period_cycles, cpu_hz=CPU_HZ):
               adc_polls=ADC_POLLS_PER_CHANNEL * nq, wdt_load=wdt_load,
               watchdog_periods=WATCHDOG_PERIODS, pwm_hz_repr=f"{pwm_hz:.6g}",
               pwm_actual_repr=f"{timing['pwm_actual_hz']:.6g}", output_timing=board.output_timing,
-              safe_state=board.safe_state, bridge_inputs=_bridge_inputs(dirs + inbs), **timing)
+              safe_state="coast" if calibration else board.safe_state, calibration=calibration,
+              bridge_inputs=_bridge_inputs(dirs + inbs), **timing)
     return dict(has_board=True, io=io)
 
 
@@ -427,7 +432,12 @@ def telemetry_context(board, *, rate_hz, has_certificate, cpu_hz=CPU_HZ):
     if board is None:
         return dict(tele=None)
     nq = len(tuple(board.adc_channels))
-    plan = telemetry.plan(nq=nq, has_margin=has_certificate, rate_hz=rate_hz, telemetry_hz=board.telemetry_hz,
+    calibration = board.image == "calibration"
+    has_certificate = has_certificate and not calibration  # no law runs in the calibration image
+    hz = board.telemetry_hz
+    if calibration and hz == 0:
+        raise ValueError("board image 'calibration' sends its counts on the telemetry: telemetry_hz must not be 0")
+    plan = telemetry.plan(nq=nq, has_margin=has_certificate, rate_hz=rate_hz, telemetry_hz=hz,
                           baud=int(board.telemetry_baud))
     if not plan["enabled"]:
         return dict(tele=None)
@@ -437,7 +447,7 @@ def telemetry_context(board, *, rate_hz, has_certificate, cpu_hz=CPU_HZ):
         ring *= 2
     table = [f"0x{c:04X}u" for c in telemetry.crc_table()]
     return dict(tele=dict(plan, version=telemetry.FRAME_VERSION, has_margin=bool(has_certificate),
-                          calibration=False, ibrd=ibrd, fbrd=fbrd, baud_actual_repr=f"{actual:.6g}",
+                          calibration=calibration, ibrd=ibrd, fbrd=fbrd, baud_actual_repr=f"{actual:.6g}",
                           hz_repr=f"{plan['hz']:.6g}", ring_bytes=ring,
                           crc_rows=[", ".join(table[i:i + 8]) for i in range(0, 256, 8)]))
 

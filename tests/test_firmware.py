@@ -59,6 +59,7 @@ class Board:
     # the stand-in board layer below has no x or u for a frame: no telemetry (tests/test_firmware_loop.py has it)
     telemetry_hz: float = 0.0
     telemetry_baud: int = 115200
+    image: str = "run"
     counts_at_min: tuple = (COUNTS_MIN, COUNTS_MIN)
     counts_at_max: tuple = (COUNTS_MAX, COUNTS_MAX)
     output_timing: str = "next_tick"

@@ -39,6 +39,8 @@ TELEMETRY_DOC = DOCS_DIR / "TELEMETRY.md"
 
 #: the commands a user runs, as they are typed, and the module whose ``main(argv)`` parses them
 COMMANDS = (("synth-build", "verify.driver.pipeline", "build designs: `make synth`, `make golden`"),
+            ("synth-calibrate", "verify.driver.calibrate",
+             "the joints' calibration from the board's calibration image (docs/BRING_UP.md)"),
             ("python -m verify.driver.full_campaign", "verify.driver.full_campaign",
              "full robustness campaigns: `make campaign`"),
             ("python -m verify.driver.full_fil", "verify.driver.full_fil", "firmware in the loop, whole runs: `make fil`"),
