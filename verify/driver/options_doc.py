@@ -41,6 +41,8 @@ TELEMETRY_DOC = DOCS_DIR / "TELEMETRY.md"
 COMMANDS = (("synth-build", "verify.driver.pipeline", "build designs: `make synth`, `make golden`"),
             ("synth-calibrate", "verify.driver.calibrate",
              "the joints' calibration from the board's calibration image (docs/BRING_UP.md)"),
+            ("synth-monitor", "verify.driver.monitor",
+             "the board's telemetry to CSV, and a bench run's figures beside the simulated run's (docs/TELEMETRY.md)"),
             ("python -m verify.driver.full_campaign", "verify.driver.full_campaign",
              "full robustness campaigns: `make campaign`"),
             ("python -m verify.driver.full_fil", "verify.driver.full_fil", "firmware in the loop, whole runs: `make fil`"),
