@@ -56,6 +56,22 @@ def test_any_failed_gate_makes_it_not_ready_and_says_which(change, gate):
     assert readiness.verdict_lines(r)[0].startswith("**Ready to flash: no**")
 
 
+def test_a_bring_up_build_reports_the_performance_gates_and_gates_the_rest():
+    """torque_scale < 1: the error against the ideal state and the short campaign are reported, not gated; the
+    safety gates (the measured loop's checks, saturation, firmware in the loop, the margins) still gate."""
+    slow = {"measured": _measured(ratios=(1.0, 7.1)), "fil": FIL_OK, "margins": {"pass": True, "text": ""},
+            "campaign": {"applies": True, "runs": 32, "failures": 32, "failure_reasons": {"not settled": 32}}}
+    assert not readiness.assess(**slow)["ready"]
+    r = readiness.assess(**slow, torque_scale=0.3)
+    assert r["ready"]
+    skipped = {g["name"]: g for g in r["gates"] if not g["applies"]}
+    assert set(skipped) == set(readiness.PERFORMANCE_GATES)
+    assert all("bring-up build (torque_scale 0.3)" in g["figure"] for g in skipped.values())
+    for change in ({"fil": {"pass": False, "failures": ["2 overruns"]}},
+                   {"measured": _measured(ratios=(1.0, 7.1), checks_pass=False)}):
+        assert not readiness.assess(**dict(slow, **change), torque_scale=0.3)["ready"]
+
+
 def test_a_joint_at_its_set_point_is_not_judged_by_its_ratio():
     # ideal error 0 on a joint that does not move: its ratio is inf, its measured error below the ADC's resolution
     r = readiness.assess(measured=_measured(ratios=(1.0, float("nan")), rms=(0.01, 1e-5)), fil=FIL_OK,

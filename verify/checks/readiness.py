@@ -179,7 +179,14 @@ def measured_loop_bounds(measured: dict) -> list:
     return out
 
 
-def assess(*, measured: dict, fil, campaign: dict, margins: dict | None = None, latency: dict | None = None) -> dict:
+#: gates of the loop's performance, not of its safety: a bring-up build ([board] torque_scale < 1) reports them
+#: without gating (docs/BRING_UP.md, step 5: the reduced torque tracks worse by design; the joint, velocity and
+#: torque limits, firmware in the loop and the margins still gate)
+PERFORMANCE_GATES = ("measured_loop: error against the ideal state", "short campaign")
+
+
+def assess(*, measured: dict, fil, campaign: dict, margins: dict | None = None, latency: dict | None = None,
+           torque_scale: float = 1.0) -> dict:
     """Every gate of board readiness and the verdict.
 
     Parameters
@@ -194,6 +201,8 @@ def assess(*, measured: dict, fil, campaign: dict, margins: dict | None = None, 
         The loop margins and their gate (``{"pass": bool, "text": str, ...}``).
     latency : dict, optional
         :func:`verify.board.table.output_latency`.
+    torque_scale : float
+        ``[board] torque_scale``: below 1 (a bring-up build) the :data:`PERFORMANCE_GATES` are reported, not gated.
 
     Returns
     -------
@@ -222,6 +231,11 @@ def assess(*, measured: dict, fil, campaign: dict, margins: dict | None = None, 
         gates.append(_gate("short campaign", False, "not applicable: " + campaign.get("reason", ""), applies=False))
     if margins is not None:
         gates.append(_gate("loop margins", margins.get("pass"), margins.get("text", "")))
+    if torque_scale < 1.0:
+        for g in gates:
+            if g["name"] in PERFORMANCE_GATES and g["applies"]:
+                g["applies"], g["pass"] = False, None
+                g["figure"] = (f"bring-up build (torque_scale {torque_scale:g}): reported, not gated: {g['figure']}")
     failed = [g for g in gates if g["applies"] and not g["pass"]]
     return {"applies": True, "ready": not failed, "gates": gates,
             "reasons": [f"{g['name']}: {g['figure']}" for g in failed], "latency": latency}

@@ -1,6 +1,6 @@
 """``synth-calibrate``: measure each joint's potentiometer counts at its stops and write them into the design file.
 
-Three uses (docs/BRING_UP.md, step 3)::
+The uses (docs/BRING_UP.md)::
 
     synth-calibrate designs/arm2_pdff.toml --build build/arm2_pdff-cal
         builds the calibration image (drivers never enabled, the raw counts on the
@@ -11,7 +11,9 @@ Three uses (docs/BRING_UP.md, step 3)::
         stop while it reads the stream from the board's virtual COM port;
     synth-calibrate designs/arm2_pdff.toml --recording session.bin
         the same from a recorded stream (e.g. ``cat /dev/ttyACM0 > session.bin`` during
-        the moves, or ``--emulate``'s recording).
+        the moves, or ``--emulate``'s recording);
+    synth-calibrate my_arm2.toml --torque-scale 0.3
+        writes the bring-up torque scale (step 5; 1 for the full run).
 
 Either way the stops (:func:`verify.board.calibration.stops`) are checked
 against the potentiometer's range and the design's resolution
@@ -37,16 +39,21 @@ from . import design_file
 
 __all__ = ["main", "write_design", "read_port"]
 
-_KEY = re.compile(r"^\s*(counts_at_min|counts_at_max)\s*=")
-
-
 def write_design(design_path, out_path, counts_at_min, counts_at_max, *, source: str) -> str:
-    """Write ``counts_at_min``/``counts_at_max`` into the design file's ``[board]`` table.
+    """Write ``counts_at_min``/``counts_at_max`` into the design file's ``[board]`` table (:func:`write_board_keys`)."""
+    return write_board_keys(design_path, out_path,
+                            {"counts_at_min": list(map(int, counts_at_min)),
+                             "counts_at_max": list(map(int, counts_at_max))},
+                            comment=f"measured by synth-calibrate ({source})")
 
-    The rest of the file -- comments too -- is kept as it is: the two keys'
-    old lines (one line each) are replaced by new ones at the top of
-    ``[board]`` (a ``[board]`` table is added when there is none). The result
-    is written to a temporary file beside ``out_path`` and must pass
+
+def write_board_keys(design_path, out_path, values: dict, *, comment: str) -> str:
+    """Write ``values`` (key -> number or list of numbers) into the design file's ``[board]`` table.
+
+    The rest of the file -- comments too -- is kept as it is: the keys' old
+    lines (one line each) are replaced by new ones at the top of ``[board]``
+    (a ``[board]`` table is added when there is none). The result is written
+    to a temporary file beside ``out_path`` and must pass
     :func:`verify.driver.design_file.load` and the ``[board]`` schema
     (:data:`verify.board.table.BOARD_OPTIONS`) before it replaces ``out_path``.
 
@@ -63,18 +70,18 @@ def write_design(design_path, out_path, counts_at_min, counts_at_max, *, source:
     """
     from ..board.table import BOARD_OPTIONS
 
+    key_re = re.compile(r"^\s*(" + "|".join(map(re.escape, values)) + r")\s*=")
     text = open(design_path, encoding="utf-8").read()
     lines = text.splitlines()
     start = next((i for i, ln in enumerate(lines) if re.match(r"^\s*\[board\]", ln)), None)
-    new = [f"counts_at_min = {list(map(int, counts_at_min))}  # measured by synth-calibrate ({source})",
-           f"counts_at_max = {list(map(int, counts_at_max))}  # measured by synth-calibrate ({source})"]
+    new = [f"{k} = {v!r}  # {comment}" for k, v in values.items()]
     if start is None:
         lines += ["", "[board]"] + new
     else:
         end = next((i for i in range(start + 1, len(lines)) if re.match(r"^\s*\[", lines[i])), len(lines))
         kept = []
         for ln in lines[start + 1:end]:
-            if _KEY.match(ln):
+            if key_re.match(ln):
                 if ln.split("#")[0].count("[") != ln.split("#")[0].count("]"):
                     raise cal.CalibrationError(f"{design_path}: {ln.strip()!r} spans several lines; put it on one "
                                                "line (or remove it) and run synth-calibrate again")
@@ -91,7 +98,7 @@ def write_design(design_path, out_path, counts_at_min, counts_at_max, *, source:
             cfg = design_file.load(tmp)
             BOARD_OPTIONS.validate(dict(cfg.get("board", {})))
         except Exception as exc:  # the validators' own messages, naming the key
-            raise cal.CalibrationError(f"the calibrated design file would not load: {exc}") from exc
+            raise cal.CalibrationError(f"the design file would not load: {exc}") from exc
         os.replace(tmp, out_path)
     finally:
         if os.path.exists(tmp):
@@ -149,6 +156,8 @@ def main(argv=None) -> int:
     src.add_argument("--recording", metavar="FILE", help="calibrate from a recorded stream")
     src.add_argument("--emulate", metavar="FILE", help="record a session of the emulated calibration image (every "
                      "joint to its present counts_at_min and counts_at_max) into FILE; nothing is written")
+    src.add_argument("--torque-scale", type=float, metavar="S", help="bring-up: write [board] torque_scale = S "
+                     "(0 < S <= 1; 1 for the full run) into the design file (docs/BRING_UP.md, step 5)")
     parser.add_argument("--write", metavar="TOML", help="write the calibrated design here (default: the design "
                         "file itself)")
     parser.add_argument("--hold", type=float, default=cal.HOLD_S, help="seconds a stop is held (default %(default)s)")
@@ -156,6 +165,16 @@ def main(argv=None) -> int:
 
     from . import pipeline
 
+    if args.torque_scale is not None:
+        target = args.write or args.design
+        try:
+            write_board_keys(args.design, target, {"torque_scale": float(args.torque_scale)},
+                             comment="bring-up, synth-calibrate --torque-scale")
+        except (cal.CalibrationError, OSError) as exc:
+            print(f"synth-calibrate: {exc}", file=sys.stderr)
+            return 2
+        print(f"wrote {target}: [board] torque_scale = {float(args.torque_scale):g}")
+        return 0
     try:
         st = pipeline.prepare(args.design)
         spec, why = pipeline.board_of(st)

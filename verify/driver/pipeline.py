@@ -482,7 +482,7 @@ def _build(design_path, out_root, stage: list, *, duration, update_golden, with_
         checks += camp.checks
         # board readiness: the image ships only when the loop that runs on the board passes
         ready = readiness.assess(measured=measured, fil=fil, campaign=camp.metrics, latency=latency,
-                                 margins=margins.get("gate"))
+                                 margins=margins.get("gate"), torque_scale=spec.torque_scale)
         if ready["applies"]:
             ready_check = Check("board readiness", ready["ready"],
                                 "ready to flash" if ready["ready"] else "not ready to flash: " + "; ".join(
