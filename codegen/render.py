@@ -219,7 +219,9 @@ BOARD_ATTRIBUTES = {
     "adc_channels": "ADC0 input AINn per joint (int 0..19), sampled by sequencer 0",
     "pwm_hz": "PWM frequency, Hz (>= 20 kHz)",
     "pwm_pins": "M0PWMn pin per joint, e.g. 'PF1' (PF0-PF3, PG0, PG1, PK4, PK5)",
-    "dir_pins": "GPIO output per joint: the direction bit of the H-bridge",
+    "dir_pins": "GPIO output per joint: the direction bit of the H-bridge (INA)",
+    "inb_pins": "GPIO output per joint: the H-bridge's INB, NOT INA while driving",
+    "safe_state": "'coast' (enable pins low on a fault) or 'brake' (INA = INB = 1, enable pins high, PWM off)",
     "enable_pins": "GPIO outputs driving the H-bridge enables: one per joint or "
                    "one shared; high = driver on, low = the safe state",
     "counts_at_min": "ADC counts at q_min per joint (QEMU smoke build only: "
@@ -227,6 +229,9 @@ BOARD_ATTRIBUTES = {
     "counts_at_max": "ADC counts at q_max per joint (QEMU smoke build only)",
     "output_timing": "'end_of_step' (the step's duty written as soon as it ends) or 'next_tick' (written at "
                      "the start of the next step: a period of latency)",
+    "telemetry_hz": "frames per second on UART0 (None: the default rate of codegen.telemetry.plan; 0: none)",
+    "telemetry_baud": "UART0 baud rate (a standard rate of codegen.telemetry.BAUD_RATES)",
+    "image": "'run' (the loop) or 'calibration' (the drivers never enabled, the raw counts on the telemetry)",
 }
 #: The seed 003 rig drives VNH5019-class H-bridges with PWM above 20 kHz
 #: (seed 003; the issue's board layer): below that the drive is audible.
@@ -301,6 +306,16 @@ def _pwm_timing(cpu_hz, pwm_hz):
     return dict(pwm_load=counts - 1, pwm_actual_hz=cpu_hz / counts)
 
 
+def _bridge_inputs(pins):
+    """INA and INB pins grouped by port: ``[{"port", "mask", "names"}]`` (one masked DATA write per port)."""
+    ports = {}
+    for p in pins:
+        e = ports.setdefault(p["port"], dict(port=p["port"], mask=0, names=[]))
+        e["mask"] |= p["mask"]
+        e["names"].append(p["name"])
+    return [ports[k] for k in sorted(ports, key=_PORTS.index)]
+
+
 def io_context(board, *, period_cycles, cpu_hz=CPU_HZ):
     """Template context of the register-level board I/O (ADC, PWM, GPIO, WDT0).
 
@@ -347,6 +362,12 @@ def io_context(board, *, period_cycles, cpu_hz=CPU_HZ):
         p["gen"] = p["out"] // 2
         p["ab"] = "AB"[p["out"] % 2]
     dirs = [_pin(n, "dir_pins") for n in _per_joint(board, "dir_pins", nq)]
+    inbs = [_pin(n, "inb_pins") for n in _per_joint(board, "inb_pins", nq)]
+    if board.safe_state not in ("coast", "brake"):
+        raise ValueError(f"board safe_state {board.safe_state!r}: 'coast' or 'brake'")
+    if board.image not in ("run", "calibration"):
+        raise ValueError(f"board image {board.image!r}: 'run' or 'calibration'")
+    calibration = board.image == "calibration"
     enables = [_pin(n, "enable_pins") for n in tuple(board.enable_pins)]
     if len(enables) not in (1, nq):
         raise ValueError(f"board enable_pins: {len(enables)} entries; give one per "
@@ -356,18 +377,18 @@ def io_context(board, *, period_cycles, cpu_hz=CPU_HZ):
     hi = tuple(int(v) for v in _per_joint(board, "counts_at_max", nq))
     used = {}
     for role, pins in (("adc_channels", adc), ("pwm_pins", pwm), ("dir_pins", dirs),
-                       ("enable_pins", enables)):
+                       ("inb_pins", inbs), ("enable_pins", enables)):
         for p in pins:
             if p["name"] in used:
                 raise ValueError(f"board {role}: {p['name']} is already used as "
                                  f"{used[p['name']]}")
             used[p["name"]] = role
     ports = {}
-    for kind, pins in (("out", dirs + enables), ("pwm", pwm), ("analog", adc)):
+    for kind, pins in (("out", dirs + inbs + enables), ("pwm", pwm), ("analog", adc), ("strong", enables)):
         for p in pins:
             entry = ports.setdefault(p["port"], dict(
                 port=p["port"], base=p["base"], index=p["port_index"],
-                out=0, pwm=0, analog=0, pctl_mask=0, pctl_val=0))
+                out=0, pwm=0, analog=0, strong=0, pctl_mask=0, pctl_val=0))
             entry[kind] |= p["mask"]
             if kind == "pwm":
                 entry["pctl_mask"] |= 0xF << (4 * p["bit"])
@@ -387,7 +408,7 @@ def io_context(board, *, period_cycles, cpu_hz=CPU_HZ):
     ssemux = sum(((c >> 4) & 1) << (4 * i) for i, c in enumerate(chans))
     # ADCSSCTL0: END and IE on the last step (4 bits per step: D, END, IE, TS).
     ssctl = 0x6 << (4 * (nq - 1))
-    joints = [dict(i=i, adc=adc[i], pwm=pwm[i], dir=dirs[i],
+    joints = [dict(i=i, adc=adc[i], pwm=pwm[i], dir=dirs[i], inb=inbs[i],
                    enable=enables[i if len(enables) == nq else 0],
                    counts_mid=(lo[i] + hi[i]) // 2) for i in range(nq)]
     rcgc_gpio = 0
@@ -398,8 +419,37 @@ def io_context(board, *, period_cycles, cpu_hz=CPU_HZ):
               rcgc_gpio=rcgc_gpio, ssmux0=ssmux, ssemux0=ssemux, ssctl0=ssctl,
               adc_polls=ADC_POLLS_PER_CHANNEL * nq, wdt_load=wdt_load,
               watchdog_periods=WATCHDOG_PERIODS, pwm_hz_repr=f"{pwm_hz:.6g}",
-              pwm_actual_repr=f"{timing['pwm_actual_hz']:.6g}", output_timing=board.output_timing, **timing)
+              pwm_actual_repr=f"{timing['pwm_actual_hz']:.6g}", output_timing=board.output_timing,
+              safe_state="coast" if calibration else board.safe_state, calibration=calibration,
+              bridge_inputs=_bridge_inputs(dirs + inbs), **timing)
     return dict(has_board=True, io=io)
+
+
+def telemetry_context(board, *, rate_hz, has_certificate, cpu_hz=CPU_HZ):
+    """Template context of the telemetry frames on UART0 (:mod:`codegen.telemetry`): ``tele`` (None: none)."""
+    from . import telemetry
+
+    if board is None:
+        return dict(tele=None)
+    nq = len(tuple(board.adc_channels))
+    calibration = board.image == "calibration"
+    has_certificate = has_certificate and not calibration  # no law runs in the calibration image
+    hz = board.telemetry_hz
+    if calibration and hz == 0:
+        raise ValueError("board image 'calibration' sends its counts on the telemetry: telemetry_hz must not be 0")
+    plan = telemetry.plan(nq=nq, has_margin=has_certificate, rate_hz=rate_hz, telemetry_hz=hz,
+                          baud=int(board.telemetry_baud))
+    if not plan["enabled"]:
+        return dict(tele=None)
+    ibrd, fbrd, actual = telemetry.uart_divisors(plan["baud"], cpu_hz)
+    ring = 256
+    while ring < 2 * plan["frame_bytes"]:
+        ring *= 2
+    table = [f"0x{c:04X}u" for c in telemetry.crc_table()]
+    return dict(tele=dict(plan, version=telemetry.FRAME_VERSION, has_margin=bool(has_certificate),
+                          calibration=calibration, ibrd=ibrd, fbrd=fbrd, baud_actual_repr=f"{actual:.6g}",
+                          hz_repr=f"{plan['hz']:.6g}", ring_bytes=ring,
+                          crc_rows=[", ".join(table[i:i + 8]) for i in range(0, 256, 8)]))
 
 
 def context(spec, digest, board=None):
@@ -465,6 +515,7 @@ def context(spec, digest, board=None):
         n_irq=N_IRQ, irq_rows=irq_rows, stack_bytes=STACK_BYTES,
         clock=clock_plan(CPU_HZ, XTAL_HZ),
         **io_context(board, period_cycles=sched["cycles"], cpu_hz=CPU_HZ),
+        **telemetry_context(board, rate_hz=rate, has_certificate=spec.certificate is not None),
         **wrapper_context(spec),  # z range, status flags, recovery (codegen.spec)
     ), sched
 
@@ -493,6 +544,10 @@ def firmware_sources(ctx, root):
         render("tm4c129_io.h.j2", ctx, os.path.join(fw_dir, f"{p}_io.h"))
         render("tm4c129_io.c.j2", ctx, os.path.join(fw_dir, f"{p}_io.c"))
         sources.append((f"firmware/{p}_io.c", False))
+    if ctx.get("tele"):
+        render("telemetry.h.j2", ctx, os.path.join(fw_dir, f"{p}_telemetry.h"))
+        render("telemetry.c.j2", ctx, os.path.join(fw_dir, f"{p}_telemetry.c"))
+        sources.append((f"firmware/{p}_telemetry.c", False))
     return sources
 
 

@@ -160,7 +160,9 @@ def _arm3_block_with(tmp_path, board_lines):
     """designs/arm3_hinf_block.toml without its variants and comparisons, with these [board] lines."""
     text = (DESIGNS / "arm3_hinf_block.toml").read_text()
     text = text.split("\n[[variants]]")[0].replace('compare_with = ["arm3_hinf_pd_gravity", "arm3_hinf_continuous"]', "")
-    text = text.replace('measured_loop = "report"', 'measured_loop = "report"\n' + "\n".join(board_lines))
+    # the design file's own estimator lines go: each test states the estimator it means
+    text = "\n".join(line for line in text.splitlines() if not line.startswith(("estimator", "observer_")))
+    text = text.replace("[board]  ", "[board]\n" + "\n".join(board_lines) + "\n#", 1)
     path = tmp_path / "arm3_block_observer.toml"
     path.write_text(text)
     return path
@@ -191,7 +193,10 @@ def test_the_observer_is_generated_and_checked_like_the_law(tmp_path):
 
     from verify.driver import pipeline
 
-    path = _arm3_block_with(tmp_path, ['estimator = "observer"', "observer_disturbance = true"])
+    # a one-second run moves the observer's operating point (the reference's middle sample) off the design
+    # file's: this test is of the generated code and its checks, not of the readiness gates
+    path = _arm3_block_with(tmp_path, ['estimator = "observer"', "observer_disturbance = true",
+                                       'measured_loop = "report"'])
     pipeline.build(path, tmp_path / "out", duration=1.0, with_plots=False, check_golden=False)
     m = json.loads((tmp_path / "out" / "arm3_block_observer" / "metrics.json").read_text())
     checks = {c["name"]: c for c in m["checks"]}

@@ -521,7 +521,8 @@ def _build(design_path, out_root, stage: list, *, duration, update_golden, with_
         # board readiness: the image ships only when the loop that runs on the board passes
         ready = readiness.assess(measured=measured, fil=fil, campaign=camp.metrics, latency=latency,
                                  margins=margins.get("gate"),
-                                 requirements=board_requirements(st) if spec is not None else None)
+                                 requirements=board_requirements(st) if spec is not None else None,
+                                 torque_scale=spec.torque_scale if spec is not None else 1.0)
         if ready["applies"]:
             ready_check = Check("board readiness", ready["ready"],
                                 "ready to flash" if ready["ready"] else "not ready to flash: " + "; ".join(
