@@ -6,6 +6,7 @@ The compiler names are module attributes (``HOST_CC``, ``TARGET_CC``, ...)
 resolved at call time, so a test can point them elsewhere.
 """
 
+import functools
 import os
 import re
 import shutil
@@ -16,7 +17,8 @@ from .render import MATH_FUNCTIONS
 
 __all__ = ["HOST_CC", "TARGET_CC", "TARGET_NM", "TARGET_SIZE", "TARGET_OBJCOPY", "WARN_FLAGS",
            "FP_FLAGS", "CASADI_FILE_FLAGS", "HOST_FLAGS", "TARGET_FLAGS", "TARGET_CONTROLLER_FLAGS",
-           "TARGET_LDFLAGS", "TARGET_MISSING", "flag_sets", "run",
+           "TARGET_LDFLAGS", "TARGET_MISSING", "TARGET_LIBC_HEADERS", "TARGET_LIBC_PACKAGE", "flag_sets", "run",
+           "target_toolchain_problem",
            "build_host", "build_target", "elf_symbols", "forbidden_symbols",
            "gate_symbols", "size_berkeley", "tool_version"]
 
@@ -27,6 +29,14 @@ TARGET_SIZE = "arm-none-eabi-size"
 TARGET_OBJCOPY = "arm-none-eabi-objcopy"
 TARGET_MISSING = ("skipped: arm-none-eabi-gcc not found; install with "
                   "apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi")
+#: the C library of the target (newlib, a package of its own on Debian): the headers of it the generated C and the
+#: firmware include (stddef.h and stdint.h come with gcc itself), and the specs file the link names
+#: (--specs=nano.specs)
+TARGET_LIBC_PACKAGE = "libnewlib-arm-none-eabi"
+TARGET_LIBC_HEADERS = ("math.h", "string.h")
+TARGET_LIBC_SPECS = "nano.specs"
+#: a header gcc itself ships: a compiler that cannot preprocess it is broken in another way than a missing newlib
+TARGET_OWN_HEADER = "stddef.h"
 
 #: The generated-C contract (DESIGN.md), on both compilers.
 WARN_FLAGS = ("-std=c99", "-pedantic", "-Wall", "-Wextra", "-Werror",
@@ -101,6 +111,46 @@ def run(cmd, cwd):
         raise CodegenError(f"command failed (exit {proc.returncode}): "
                            f"{' '.join(cmd)}\n{proc.stdout}{proc.stderr}")
     return proc.stdout
+
+
+def target_toolchain_problem():
+    """Why this machine cannot build the target image, before anything is compiled: the skip's message, or None.
+
+    The cross compiler must be there (:data:`TARGET_MISSING`), and so must its C library: a gcc-arm-none-eabi
+    without newlib compiles nothing of ours (``fatal error: math.h: No such file or directory``), so the headers
+    the generated C includes are preprocessed with the target's flags and the link's specs file is looked up
+    first; either missing names the package that has them.
+    """
+    path = shutil.which(TARGET_CC)
+    if path is None:
+        return TARGET_MISSING
+    return _libc_problem(path, os.stat(path).st_mtime_ns)
+
+
+@functools.lru_cache(maxsize=8)
+def _libc_problem(path, _mtime):
+    """:func:`target_toolchain_problem` for the compiler at ``path`` (cached by its path and modification time)."""
+    arch = [f for f in TARGET_FLAGS if f.startswith("-m")]
+    name = TARGET_CC if path == TARGET_CC else f"{TARGET_CC} ({path})"
+
+    def has(header):
+        return subprocess.run([path, *arch, "-E", "-x", "c", "-", "-o", os.devnull], input=f"#include <{header}>\n",
+                              capture_output=True, text=True).returncode == 0
+
+    try:
+        if not has(TARGET_OWN_HEADER):  # not a compiler missing its C library: its own error says what it is
+            return None
+        absent = [h for h in TARGET_LIBC_HEADERS if not has(h)]  # one at a time: cpp stops at the first it misses
+        spec = subprocess.run([path, *arch, f"-print-file-name={TARGET_LIBC_SPECS}"], capture_output=True, text=True)
+    except OSError:  # it cannot run: building says so with the command
+        return None
+    where = spec.stdout.strip()
+    if spec.returncode != 0 or not (os.path.isabs(where) and os.path.isfile(where)):
+        absent.append(TARGET_LIBC_SPECS)
+    if not absent:
+        return None
+    return (f"skipped: {name} has no C library for the target ({', '.join(absent)} not found); install newlib with "
+            f"apt-get install {TARGET_LIBC_PACKAGE}")
 
 
 def tool_version(tool):

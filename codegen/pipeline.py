@@ -143,8 +143,10 @@ def emit(law, out_dir, *, prefix, target=True, board=None):
         Prefix of every exported C symbol: a lowercase C identifier of at
         most 24 characters.
     target : bool
-        Build the Cortex-M4F ELF too. If arm-none-eabi-gcc is missing the
-        target is skipped with a warning and a manifest entry.
+        Build the Cortex-M4F ELF too. If arm-none-eabi-gcc or its C library
+        (newlib) is missing the target is skipped with a warning naming the
+        package to install, before anything is compiled, and a manifest entry
+        (:func:`codegen.build.target_toolchain_problem`).
     board : codegen.board.BoardSpec, optional
         The board layer of a robot design: also writes ``c/<prefix>_board.{h,c}``
         (and ``c/<prefix>_ref.{c,h}`` for a closed-form r(k)), built into the
@@ -171,6 +173,10 @@ def emit(law, out_dir, *, prefix, target=True, board=None):
     cert_fn = casadi_c.certificate_function(spec)
     digest = "sha256:" + _digest(spec, fn, board, cert_fn)
     p = spec.prefix
+    # the cross toolchain and its C library are looked at before anything is compiled: a missing one is named
+    problem = build.target_toolchain_problem() if target else None
+    if problem is not None:
+        warnings.warn(problem, RuntimeWarning, stacklevel=2)
     tmp = tempfile.mkdtemp(prefix=f".{os.path.basename(out_dir)}.tmp-", dir=parent)
     try:
         controller, firmware, sched = _write_sources(tmp, spec, fn, digest, board, cert_fn)
@@ -178,9 +184,8 @@ def emit(law, out_dir, *, prefix, target=True, board=None):
         sizes, target_state, elf = {}, None, None
         if not target:
             target_state = "disabled: emit(target=False)"
-        elif build.shutil.which(build.TARGET_CC) is None:
-            warnings.warn(build.TARGET_MISSING, RuntimeWarning, stacklevel=2)
-            target_state = build.TARGET_MISSING
+        elif problem is not None:
+            target_state = problem
         else:
             tb = build.build_target(tmp, p, controller, firmware)
             elf = tb["elf"]

@@ -32,6 +32,8 @@ as they judge a built-in one.
 from __future__ import annotations
 
 import inspect
+import re
+from pathlib import Path
 
 import numpy as np
 
@@ -42,11 +44,66 @@ from synth.options import Schema
 #: output maps or gains the family checks itself: PSD, length, sign)
 BOUNDED_KINDS = ("float", "int")
 
+#: the page that states the contract, and its sections a breach names (held to the page's headings by the tests)
+GUIDE = "docs/WRITING_A_LAW.md"
+CONTRACT = "The contract"
+TWINS = "The two implementations, and why they must be independent"
+OPTIONS_SECTION = "The options schema"
 
-def _breach(name: str, how: str, what: str) -> ContractError:
+#: the fields of synth.law.Law a family's law() must give: what each is, and the section of the guide that says so
+LAW_FIELDS = {
+    "name": ("the law's short identifier", CONTRACT),
+    "step": ("the step, an SX casadi.Function (x, r, z) -> (u, z_next) the C is printed from", CONTRACT),
+    "numpy_step": ("the numpy twin, the law's independent numpy implementation (x, r, z) -> (u, z_next) written "
+                   "from the paper on Pinocchio's path (plants.reference), never calling the CasADi step", TWINS),
+    "z0": ("the initial internal state (an empty array for a law without one)", "The internal state and its range"),
+    "u_min": ("the lower input limits (one per entry of u, or a scalar)", CONTRACT),
+    "u_max": ("the upper input limits (one per entry of u, or a scalar)", CONTRACT),
+    "period": ("the sample period in seconds", CONTRACT),
+}
+
+
+def _breach(name: str, how: str, what: str, section: str | None = None) -> ContractError:
     where = f" ({how})" if how else ""
-    return ContractError(f"law family {name!r}{where} breaks the family contract (docs/WRITING_A_LAW.md): {what}",
-                         name)
+    return ContractError(f"law family {name!r}{where} breaks the family contract ({GUIDE}, section "
+                         f"\"{section or CONTRACT}\"): {what}", name)
+
+
+def _line_in(module, tb) -> str:
+    """ " at line N of <file>": the last line of the family's own file in a traceback ("" if it is not in it)."""
+    file = getattr(module, "__file__", None)
+    if not file:
+        return ""
+    line = None
+    while tb is not None:
+        if Path(tb.tb_frame.f_code.co_filename).resolve() == Path(file).resolve():
+            line = tb.tb_lineno
+        tb = tb.tb_next
+    return f" at line {line} of {Path(file).name}" if line else ""
+
+
+def _law_arguments(exc: TypeError, module, name: str, how: str) -> ContractError | None:
+    """A TypeError of ``synth.law.Law(...)`` inside law() as the breach it is (None: another TypeError).
+
+    ``Law.__init__() missing 1 required positional argument: 'numpy_step'`` names Python's view of the
+    call; the family's author needs the item, what it is, and the guide's section on it.
+    """
+    text = str(exc)
+    missing = re.match(r"Law\.__init__\(\) missing \d+ required (?:positional|keyword-only) arguments?: (.*)$", text)
+    unknown = re.match(r"Law\.__init__\(\) got an unexpected keyword argument '(\w+)'", text)
+    at = _line_in(module, exc.__traceback__)
+    if missing:
+        names = re.findall(r"'(\w+)'", missing.group(1))
+        items = "; ".join(f"{n}: {LAW_FIELDS[n][0]}" if n in LAW_FIELDS else n for n in names)
+        section = LAW_FIELDS.get(names[0], ("", CONTRACT))[1] if names else CONTRACT
+        what = "no numpy twin: " if "numpy_step" in names else ""
+        return _breach(name, how, f"{what}law() builds its synth.law.Law{at} without {', '.join(names)} ({items})",
+                       section)
+    if unknown:
+        return _breach(name, how, f"law() gives synth.law.Law{at} an item it does not have: {unknown.group(1)!r} "
+                       f"(its fields: {', '.join(LAW_FIELDS)}, and the optional ones of docs/INTERFACES.md, "
+                       "\"synth\")")
+    return None
 
 
 def check_family(module, name: str, how: str = "") -> None:
@@ -68,9 +125,9 @@ def check_family(module, name: str, how: str = "") -> None:
     """
     schema = getattr(module, "OPTIONS", None)
     if schema is None:
-        raise _breach(name, how, "no OPTIONS (a synth.options.Schema of the family's options)")
+        raise _breach(name, how, "no OPTIONS (a synth.options.Schema of the family's options)", OPTIONS_SECTION)
     if not isinstance(schema, Schema):
-        raise _breach(name, how, f"OPTIONS is a {type(schema).__name__}, not a synth.options.Schema")
+        raise _breach(name, how, f"OPTIONS is a {type(schema).__name__}, not a synth.options.Schema", OPTIONS_SECTION)
     for fn in ("design", "law"):
         if not callable(getattr(module, fn, None)):
             raise _breach(name, how, f"no {fn}() function (" + ("design(plant, *, rate_hz, **options)" if fn == "design"
@@ -82,12 +139,14 @@ def check_family(module, name: str, how: str = "") -> None:
                       f"{inspect.signature(module.design)}")
     for opt in schema:
         if not isinstance(opt.unit, str) or not opt.unit.strip():
-            raise _breach(name, how, f"option {opt.name!r} has no unit (give its SI unit, '-' if dimensionless)")
+            raise _breach(name, how, f"option {opt.name!r} has no unit (give its SI unit, '-' if dimensionless)",
+                          OPTIONS_SECTION)
         if not isinstance(opt.doc, str) or not opt.doc.strip():
-            raise _breach(name, how, f"option {opt.name!r} has no doc (one line: its meaning and source)")
+            raise _breach(name, how, f"option {opt.name!r} has no doc (one line: its meaning and source)",
+                          OPTIONS_SECTION)
         if opt.kind in BOUNDED_KINDS and opt.low is None and opt.high is None:
             raise _breach(name, how, f"option {opt.name!r} ({opt.kind}, {opt.unit}) has no bounds: give low and/or "
-                          "high (the range a design file's value is refused outside)")
+                          "high (the range a design file's value is refused outside)", OPTIONS_SECTION)
 
 
 def probe_point(plant, law):
@@ -121,6 +180,18 @@ def _as_vector(value, n: int, what: str, name: str, how: str) -> np.ndarray:
     return a
 
 
+def _u_sizes(sizes: dict, nq: int, plant) -> str:
+    """The breach of a Law whose u and limits disagree, judged against the robot: the step's u first."""
+    robot = f"a robot law on {getattr(plant, 'name', 'this robot')} ({nq} joints)"
+    if sizes["u"] != nq:
+        entries = "1 entry" if sizes["u"] == 1 else f"{sizes['u']} entries"
+        return (f"wrong shapes: the step returns u of {entries}; {robot} returns u = tau of {nq}, one per "
+                f"joint, as u_min and u_max have ({sizes['u_min']} and {sizes['u_max']} entries): the step's u is "
+                "what is wrong, not the limits")
+    return (f"wrong shapes: u_min and u_max have {sizes['u_min']} and {sizes['u_max']} entries; the step's u and "
+            f"{robot} have {nq}: give one limit per joint (or a scalar)")
+
+
 def checked_law(module, design, name: str, how: str = "", plant=None):
     """``module.law(design)``, held to the contract's law part.
 
@@ -134,12 +205,23 @@ def checked_law(module, design, name: str, how: str = "", plant=None):
     """
     from synth.law import Law
 
+    nq = getattr(plant, "nq", None) if hasattr(plant, "q_min") else None
     try:
         law = module.law(design)
     except ContractError as exc:  # Law's own refusal: name the family it came from
         if exc.family is not None:
             raise
-        raise _breach(name, how, str(exc)) from None
+        at = _line_in(module, exc.__traceback__)
+        sizes = getattr(exc, "sizes", None)
+        if sizes and nq is not None:  # u against the robot first, then the limits against u (issue 29)
+            raise _breach(name, how, _u_sizes(sizes, nq, plant) + (f" (the Law built{at})" if at else "")) from None
+        raise _breach(name, how, str(exc) + (f" (the Law built{at})" if at else ""),
+                      getattr(exc, "section", None)) from None
+    except TypeError as exc:  # a Law called without an item it needs: say which, what it is, where it is documented
+        breach = _law_arguments(exc, module, name, how)
+        if breach is None:
+            raise
+        raise breach from None
     if not isinstance(law, Law):
         raise _breach(name, how, f"law() returned a {type(law).__name__}, not a synth.law.Law")
     if not law.step.is_a("SXFunction"):
@@ -147,9 +229,8 @@ def checked_law(module, design, name: str, how: str = "", plant=None):
                       "build it from casadi.SX symbols)")
     if not callable(law.numpy_step):
         raise _breach(name, how, "no numpy twin: Law.numpy_step must be the law's independent numpy implementation "
-                      "(x, r, z) -> (u, z_next), written on Pinocchio's path (plants.reference)")
-    nq = getattr(plant, "nq", None)
-    if nq is not None and hasattr(plant, "q_min"):
+                      "(x, r, z) -> (u, z_next), written on Pinocchio's path (plants.reference)", TWINS)
+    if nq is not None:
         want = {"x": 2 * nq, "r": 3 * nq, "u": nq}
         got = {"x": law.nx, "r": law.nr, "u": law.nu}
         if got != want:
@@ -164,7 +245,7 @@ def checked_law(module, design, name: str, how: str = "", plant=None):
         raise
     except (TypeError, ValueError) as exc:
         raise _breach(name, how, f"the numpy twin failed at the probe point: {type(exc).__name__}: {exc} "
-                      "(it must return the pair (u, z_next))") from None
+                      "(it must return the pair (u, z_next))", TWINS) from None
     _as_vector(u_np, law.nu, "the numpy twin's u", name, how)
     _as_vector(z_np, law.nz, "the numpy twin's z_next", name, how)
     u_ca, z_ca = law.evaluate(x, r, z)
@@ -172,7 +253,7 @@ def checked_law(module, design, name: str, how: str = "", plant=None):
     _as_vector(z_ca, law.nz, "the CasADi step's z_next", name, how)
     if law.certificate is not None:
         if not callable(law.numpy_certificate):
-            raise _breach(name, how, "the certificate has no numpy twin (Law.numpy_certificate)")
+            raise _breach(name, how, "the certificate has no numpy twin (Law.numpy_certificate)", "The certificate")
         _as_vector(law.numpy_certificate(x, r, z), 1, "the numpy certificate's margin", name, how)
         _as_vector(law.margin(x, r, z), 1, "the CasADi certificate's margin", name, how)
     return law

@@ -10,6 +10,10 @@ import numpy as np
 
 from synth.errors import ContractError
 
+#: the sections of docs/WRITING_A_LAW.md that state the certificate's and the internal state's part of the contract
+CERTIFICATE = "The certificate"
+INTERNAL_STATE = "The internal state and its range"
+
 
 @dataclass(frozen=True, eq=False)
 class Law:
@@ -114,12 +118,19 @@ class Law:
             u_min = np.broadcast_to(np.asarray(self.u_min, dtype=float), (nu,)).copy()
             u_max = np.broadcast_to(np.asarray(self.u_max, dtype=float), (nu,)).copy()
         except ValueError:
+            sizes = {"u": nu, "u_min": int(np.size(self.u_min)), "u_max": int(np.size(self.u_max))}
+            if np.shape(self.u_min) == np.shape(self.u_max):  # the limits agree: the step's u is judged first
+                raise ContractError(f"law {self.name!r}: wrong shapes: the step returns u of {nu} entries, but "
+                                    f"u_min and u_max both have shape {np.shape(self.u_min)}; the limits agree with "
+                                    "each other, so check the step's u first (a robot law's u = tau has one entry "
+                                    "per joint)", sizes=sizes) from None
             raise ContractError(f"law {self.name!r}: wrong shapes: u_min and u_max must be scalars or have the "
                                 f"step's {nu} entries of u, got shapes {np.shape(self.u_min)} and "
-                                f"{np.shape(self.u_max)}") from None
+                                f"{np.shape(self.u_max)}", sizes=sizes) from None
         u_safe = np.zeros(nu) if self.u_safe is None else np.asarray(self.u_safe, dtype=float).reshape(-1)
         if z0.shape != (nz,):
-            raise ContractError(f"law {self.name!r}: z0 has shape {z0.shape}, step expects ({nz},)")
+            raise ContractError(f"law {self.name!r}: z0 has shape {z0.shape}, step expects ({nz},)",
+                                section=INTERNAL_STATE)
         if np.any(u_min > u_max):
             raise ContractError(f"law {self.name!r}: u_min > u_max somewhere: {u_min} > {u_max}")
         if u_safe.shape != (nu,) or np.any(u_safe < u_min) or np.any(u_safe > u_max):
@@ -137,19 +148,22 @@ class Law:
         c = self.certificate
         if (c is None) != (self.numpy_certificate is None):
             raise ContractError(f"law {self.name!r}: certificate and numpy_certificate go together "
-                             "(the C monitor is verified against its numpy twin)")
+                             "(the C monitor is verified against its numpy twin)", section=CERTIFICATE)
         if c is None:
             return
         if not isinstance(c, ca.Function) or c.n_in() != 3 or c.n_out() != 1:
-            raise ContractError(f"law {self.name!r}: certificate must be a casadi.Function (x, r, z) -> margin")
+            raise ContractError(f"law {self.name!r}: certificate must be a casadi.Function (x, r, z) -> margin",
+                                section=CERTIFICATE)
         for i in range(3):
             if c.size1_in(i) != self.step.size1_in(i) or c.size2_in(i) not in (0, 1):
                 raise ContractError(f"law {self.name!r}: certificate input {i} must be the step's "
-                                 f"({self.step.size1_in(i)} x 1), got {c.size1_in(i)} x {c.size2_in(i)}")
+                                 f"({self.step.size1_in(i)} x 1), got {c.size1_in(i)} x {c.size2_in(i)}",
+                                 section=CERTIFICATE)
         if c.numel_out(0) != 1:
-            raise ContractError(f"law {self.name!r}: certificate margin must be a scalar, got {c.size_out(0)}")
+            raise ContractError(f"law {self.name!r}: certificate margin must be a scalar, got {c.size_out(0)}",
+                                section=CERTIFICATE)
         if not self.certificate_what:
-            raise ContractError(f"law {self.name!r}: certificate_what must say what the margin is")
+            raise ContractError(f"law {self.name!r}: certificate_what must say what the margin is", section=CERTIFICATE)
 
     def margin(self, x, r, z) -> float:
         """Evaluate the CasADi certificate in double precision (None without a certificate)."""
@@ -164,24 +178,29 @@ class Law:
             for name in ("z_min", "z_max"):
                 given = getattr(self, name)
                 if given is not None and np.asarray(given).size != 0:
-                    raise ContractError(f"law {self.name!r}: {name} given for a law without internal state")
+                    raise ContractError(f"law {self.name!r}: {name} given for a law without internal state",
+                                        section=INTERNAL_STATE)
             return empty, empty.copy()
         if self.z_min is None or self.z_max is None:
             raise ContractError(f"law {self.name!r}: z_min and z_max are required for a law with internal state "
                              f"(nz = {nz}): state the range of z from the family's certificate or design "
-                             "(+-inf for an entry that is unbounded on purpose, documented in the family)")
+                             "(+-inf for an entry that is unbounded on purpose, documented in the family)",
+                             section=INTERNAL_STATE)
         try:
             z_min = np.broadcast_to(np.asarray(self.z_min, dtype=float), (nz,)).copy()
             z_max = np.broadcast_to(np.asarray(self.z_max, dtype=float), (nz,)).copy()
         except ValueError:
-            raise ContractError(f"law {self.name!r}: z_min and z_max must be scalars or have {nz} entries") from None
+            raise ContractError(f"law {self.name!r}: z_min and z_max must be scalars or have {nz} entries",
+                                section=INTERNAL_STATE) from None
         if np.isnan(z_min).any() or np.isnan(z_max).any():
-            raise ContractError(f"law {self.name!r}: z_min / z_max contain NaN: {z_min} / {z_max}")
+            raise ContractError(f"law {self.name!r}: z_min / z_max contain NaN: {z_min} / {z_max}",
+                                section=INTERNAL_STATE)
         if np.any(z_min > z_max):
-            raise ContractError(f"law {self.name!r}: z_min > z_max somewhere: {z_min} > {z_max}")
+            raise ContractError(f"law {self.name!r}: z_min > z_max somewhere: {z_min} > {z_max}",
+                                section=INTERNAL_STATE)
         if not np.all(np.isfinite(z0)) or np.any(z0 < z_min) or np.any(z0 > z_max):
             raise ContractError(f"law {self.name!r}: z0 = {z0} must be finite and inside [z_min, z_max] = "
-                             f"[{z_min}, {z_max}]")
+                             f"[{z_min}, {z_max}]", section=INTERNAL_STATE)
         return z_min, z_max
 
     @property

@@ -457,6 +457,43 @@ def test_missing_cross_compiler_is_loud(tmp_path, monkeypatch):
     HostController(art).step(np.zeros(4), np.zeros(6))  # the host side still works
 
 
+@NEED_ARM
+def test_a_cross_compiler_without_newlib_is_told_before_compiling(tmp_path, monkeypatch):
+    """gcc-arm-none-eabi without libnewlib-arm-none-eabi (issue 29): the package is named before anything compiles.
+
+    The machine is played by a wrapper of the real compiler that sees gcc's own headers only; without the
+    check it fails as such a machine does, on gcc's ``fatal error: math.h``.
+    """
+    import warnings
+
+    from verify.driver.refusals import Row, machine_compiler
+
+    cc = machine_compiler(Row("", "", "", "", "", "", machine="no newlib"), tmp_path)
+    src = tmp_path / "m.c"
+    src.write_text("#include <math.h>\nfloat f(float x) { return sqrtf(x); }\n")
+    raw = subprocess.run([str(cc), "-mcpu=cortex-m4", "-mthumb", "-c", str(src), "-o", str(tmp_path / "m.o")],
+                         capture_output=True, text=True)
+    assert raw.returncode != 0 and "fatal error: math.h: No such file or directory" in raw.stderr
+    monkeypatch.setattr(build, "TARGET_CC", str(cc))
+    order = []
+    host, target = build.build_host, build.build_target
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        monkeypatch.setattr(build, "build_host", lambda *a, **k: (order.append(f"host after {len(seen)} warning"),
+                                                                  host(*a, **k))[1])
+        monkeypatch.setattr(build, "build_target", lambda *a, **k: (order.append("target"), target(*a, **k))[1])
+        art = codegen.emit(arm_law(), tmp_path / "out", prefix="arm2ct")
+    text = "; ".join(str(w.message) for w in seen if issubclass(w.category, RuntimeWarning))
+    assert "install newlib with apt-get install libnewlib-arm-none-eabi" in text, text
+    assert "math.h" in text and "string.h" in text and "nano.specs" in text
+    assert order == ["host after 1 warning"]  # told before the first compile; the target was never compiled
+    assert art.target_elf is None and json.load(open(art.manifest))["target"] == text
+    assert not glob.glob(str(tmp_path / "out" / "firmware" / "**" / "*.o"), recursive=True)
+    HostController(art).step(np.zeros(4), np.zeros(6))  # the host side still works
+    monkeypatch.setattr(build, "TARGET_CC", "arm-none-eabi-gcc")
+    assert build.target_toolchain_problem() is None  # this machine's own compiler has its C library
+
+
 def test_host_controller_loads_the_current_build(tmp_path):
     """Rebuilding into the same directory and loading again runs the new
     code (no stale dlopen cache)."""

@@ -105,3 +105,62 @@ def test_a_family_installed_by_entry_point_builds(tmp_path, monkeypatch):
     assert m["law"]["family"] == "byo_slotine_li"
     # the installed module is the one that ran: the dotted name reaches the same module
     assert synth.family("byo_laws.adaptive") is sys.modules["byo_laws.adaptive"]
+
+
+# ----------------------------------------------------------------------------
+# breaches that name the real cause (issue 29): the family's file, the item, the guide's section
+
+
+def _row(what: str):
+    from verify.driver.refusals import ROWS
+
+    return next(r for r in ROWS if r.what == what)
+
+
+def _guide_sections() -> set:
+    return {line[3:].strip() for line in (ROOT / "docs" / "WRITING_A_LAW.md").read_text().splitlines()
+            if line.startswith("## ")}
+
+
+def test_every_section_a_breach_names_is_a_section_of_the_guide():
+    import re
+
+    from synth import contract, law
+
+    named = {contract.CONTRACT, contract.TWINS, contract.OPTIONS_SECTION, law.CERTIFICATE, law.INTERNAL_STATE}
+    named |= {section for _, section in contract.LAW_FIELDS.values()}
+    assert named <= _guide_sections(), named - _guide_sections()
+    # and every section a message of the catalogue names is one
+    from verify.driver.refusals import ROWS, refusal
+
+    for row in ROWS:
+        if row.family_old:
+            for section in re.findall(r'WRITING_A_LAW\.md, section "([^"]+)"', str(refusal(row))):
+                assert section in _guide_sections(), (row.what, section)
+
+
+def test_a_law_built_without_its_numpy_twin_names_the_file_the_item_the_line_and_the_section():
+    from verify.driver.refusals import refusal
+
+    exc = refusal(_row("outside family: a Law built without its numpy twin"))
+    text = str(exc)
+    assert type(exc).__name__ == "ContractError" and "missing 1 required positional argument" not in text
+    # the line of the family's file where the Law is built, found in the file itself
+    line = next(i for i, s in enumerate((EXAMPLE / "slotine_li.py").read_text().splitlines(), 1)
+                if s.strip().startswith("return Law("))
+    assert f"at line {line} of slotine_li.py without numpy_step" in text
+    assert "(file " in text and "slotine_li.py) breaks the family contract" in text
+    assert 'section "The two implementations, and why they must be independent"' in text
+
+
+def test_a_step_of_the_wrong_length_is_blamed_before_its_limits(tmp_path):
+    from verify.driver.refusals import Row, SL, refusal
+
+    text = str(refusal(_row("outside family: a step whose u has the wrong length")))
+    assert "the step returns u of 1 entry" in text and "the step's u is what is wrong, not the limits" in text
+    assert "must be scalars or have the step's" not in text  # the old message, which blamed the limits
+    # limits of the wrong length on a right step: then the limits are named
+    limits = "u_min=-np.asarray(d.plant.tau_max, float), u_max=np.asarray(d.plant.tau_max, float)"
+    exc = refusal(Row("limits", SL, "", "", "ContractError", "", family_old=limits,
+                      family_new="u_min=-np.ones(3), u_max=np.ones(3)"))
+    assert "u_min and u_max have 3 and 3 entries; the step's u and a robot law on arm2 (2 joints) have 2" in str(exc)

@@ -4,7 +4,11 @@ Each row edits a shipped design file (or its robot's URDF) the way a user
 might get it wrong and states what the refusal must say. The rows run
 through :func:`verify.driver.pipeline.prepare`, i.e. before any code is
 generated or any closed loop is run: bad input is refused before the
-expensive work. ``tests/test_refusals.py`` runs every row;
+expensive work. A row about the machine instead of the input (``machine``:
+a cross compiler without its C library) runs the design through
+:func:`codegen.emit` on that machine, played by a compiler wrapper: the
+target is skipped with a warning naming the package, before anything is
+compiled. ``tests/test_refusals.py`` runs every row;
 ``python -m verify.driver.refusals`` (``make docs``) writes the docs table with
 the message each row really gets.
 """
@@ -44,6 +48,8 @@ class Row:
         An edit of the outside law family beside the design (``design`` is then a path from the
         repository's root, e.g. ``examples/slotine_li/arm2_slotine_li``; its folder's ``*.py`` files
         are copied next to the edited design, the family file edited).
+    machine : str
+        A machine the design is built on instead of an edit (a key of :data:`MACHINES`).
     """
 
     what: str
@@ -56,6 +62,7 @@ class Row:
     urdf_new: str = ""
     family_old: str = ""
     family_new: str = ""
+    machine: str = ""
 
 
 ARM2_INERTIA = '<inertia ixx="0.0116" ixy="0" ixz="0" iyy="0.0116" iyz="0" izz="0.0116"/>'
@@ -182,6 +189,14 @@ ROWS = (
         family_new=SL_LAM.replace(",\n           low=0.0, low_open=True", "")),
     Row("outside family: no numpy twin", SL, "", "", "ContractError", "no numpy twin",
         family_old="numpy_step=numpy_step", family_new="numpy_step=None"),
+    Row("outside family: a Law built without its numpy twin", SL, "", "", "ContractError",
+        "section \"The two implementations, and why they must be independent\"): no numpy twin: law() builds its "
+        "synth.law.Law at line ", family_old="numpy_step=numpy_step, ",
+        family_new=""),
+    Row("outside family: a step whose u has the wrong length", SL, "", "", "ContractError",
+        "the step returns u of 1 entry; a robot law on arm2 (2 joints) returns u = tau of 2, one per joint, as u_min "
+        "and u_max have (2 and 2 entries): the step's u is what is wrong", family_old=SL_U,
+        family_new="u = (ca.mtimes(Y, z) - ca.DM(kd) * s)[:1] "),
     Row("outside family: the step's signals of the wrong shapes", SL, "", "", "ContractError",
         "wrong shapes: the step has x, r, u of 5, 6, 2 entries", family_old=SL_X,
         family_new=SL_X.replace('"x", 2 * n)', '"x", 2 * n + 1)').replace("x[n:]", "x[n:2 * n]")),
@@ -202,7 +217,49 @@ ROWS = (
     Row("outside family: an operation the float32 printer cannot print", SL, "", "", "ContractError",
         "SX operation 'erfinv'", family_old=SL_U,
         family_new="u = ca.mtimes(Y, z) - ca.DM(kd) * ca.erfinv(0.5 * ca.tanh(s)) "),
+    # the machine
+    Row("a cross compiler without its C library (newlib)", "arm2_pdff", "", "", "RuntimeWarning",
+        "has no C library for the target (math.h, string.h, nano.specs not found); install newlib with apt-get install "
+        "libnewlib-arm-none-eabi", machine="no newlib"),
 )
+
+#: a gcc-arm-none-eabi without libnewlib-arm-none-eabi, played by a wrapper of the real one: gcc's own headers
+#: only (stddef.h, stdint.h), no newlib headers (math.h, string.h), and no nano.specs (-print-file-name= echoes
+#: a name it does not find, as gcc does)
+NO_NEWLIB = """#!/bin/sh
+for a in "$@"; do case "$a" in -print-file-name=*) echo "${a#-print-file-name=}"; exit 0;; esac; done
+exec arm-none-eabi-gcc -nostdinc -isystem "$(arm-none-eabi-gcc -print-file-name=include)" "$@"
+"""
+MACHINES = {"no newlib": NO_NEWLIB}
+
+
+def machine_compiler(row: Row, folder: Path) -> Path:
+    """The compiler wrapper that plays the row's machine, written into ``folder``."""
+    cc = folder / "arm-none-eabi-gcc"
+    cc.write_text(MACHINES[row.machine], encoding="utf-8")
+    cc.chmod(0o755)
+    return cc
+
+
+def _on_machine(row: Row, folder: Path, st):
+    """Emit the prepared design on the row's machine: the warning it gets (None: built without one)."""
+    import shutil
+    import warnings
+
+    import codegen
+    from codegen import build
+
+    if shutil.which(build.TARGET_CC) is None:  # this machine has no cross compiler to play another with
+        return RuntimeWarning(build.TARGET_MISSING)
+    old = build.TARGET_CC
+    build.TARGET_CC = str(machine_compiler(row, folder))
+    try:
+        with warnings.catch_warnings(record=True) as seen:
+            warnings.simplefilter("always")
+            codegen.emit(st.law, folder / "build", prefix=st.cfg["codegen"]["prefix"])
+    finally:
+        build.TARGET_CC = old
+    return next((w.message for w in seen if issubclass(w.category, RuntimeWarning)), None)
 
 
 def apply(row: Row, folder: Path) -> Path:
@@ -225,7 +282,7 @@ def apply(row: Row, folder: Path) -> Path:
             raise AssertionError(f"row {row.what!r}: {row.urdf_old!r} not in the URDF")
         (folder / "robot.urdf").write_text(urdf.replace(row.urdf_old, row.urdf_new, 1), encoding="utf-8")
         text = text.replace(m.group(0), 'urdf = "robot.urdf"', 1)
-    elif row.old not in text and not row.family_old:
+    elif row.old not in text and not row.family_old and not row.machine:
         raise AssertionError(f"row {row.what!r}: {row.old!r} not in {source}")
     elif row.old:
         text = text.replace(row.old, row.new, 1)
@@ -243,6 +300,8 @@ def refusal(row: Row) -> BaseException | None:
             st = prepare(apply(row, Path(tmp)))
             if st.cfg.get("compare_with"):
                 compared_run(st)
+            if row.machine:
+                return _on_machine(row, Path(tmp), st)
         except Exception as exc:  # every refusal is an exception; which one is part of the row
             return exc
     return None
@@ -253,17 +312,18 @@ def render() -> str:
     lines = ["# Inputs the toolchain refuses", "",
              "Generated by `make docs` (`python -m verify.driver.refusals`) from the catalogue in `verify/driver/refusals.py`, "
              "each row run through `verify.driver.pipeline.prepare` (before any code is generated); "
-             "`tests/test_refusals.py` runs every row. Messages are shortened here to their first 160 characters; "
+             "`tests/test_refusals.py` runs every row. Messages are shortened here to their first 300 characters; "
              "the folder of the edited file is shown as `<dir>`, the repository as `<repo>`.", "",
              "| input | edit | error | message |", "|---|---|---|---|"]
     for row in ROWS:
         exc = refusal(row)
-        msg = "ACCEPTED (a defect)" if exc is None else re.sub(r"/tmp/[\w/.-]+?/(?=[\w.-]+\.(toml|urdf|py))", "<dir>/",
+        msg = "ACCEPTED (a defect)" if exc is None else re.sub(r"/tmp/[\w/.-]+?/(?=[\w.-]+\.(toml|urdf|py)|arm-none-eabi-gcc)", "<dir>/",
                                                                str(exc)).replace(str(ROOT), "<repo>")
         edit = (f"`{row.urdf_old}` → `{row.urdf_new}` in the URDF" if row.urdf_old else
                 f"`{row.family_old}` → `{row.family_new}` in {SL_FILE}" if row.family_old else
+                f"built on a machine: {row.machine}" if row.machine else
                 f"`{row.old}` → `{row.new}`")
-        cells = [row.what, f"{row.design}: {edit}", type(exc).__name__ if exc else "-", msg[:160]]
+        cells = [row.what, f"{row.design}: {edit}", type(exc).__name__ if exc else "-", msg[:300]]
         lines.append("| " + " | ".join(c.replace("|", "\\|").replace("\n", "\\n") for c in cells) + " |")
     return "\n".join(lines) + "\n"
 

@@ -129,7 +129,7 @@ def _checked_law(family, design, fam_name: str, path: Path, plant):
             raise ContractError(f"{path}: [law] law family {fam_name!r}: its {what} uses what the float32 printer "
                                 f"(codegen.casadi_c) cannot print: {'; '.join(bad)}; write it with +, -, *, /, "
                                 "sqrt, fabs, fmin, fmax, sin, cos, tan, comparisons, if_else, sign or powers with "
-                                "design-time exponents (docs/WRITING_A_LAW.md)", fam_name)
+                                "design-time exponents (docs/WRITING_A_LAW.md, section \"The contract\")", fam_name)
     return law
 
 
@@ -172,7 +172,8 @@ def prepare_config(cfg: dict, path, *, duration: float | None = None, with_scena
     except (OptionError, TypeError) as exc:
         raise _in(path, "law.options", exc) from None
     except synth.DesignError as exc:  # the design problem has no acceptable solution: say which file
-        raise synth.DesignError(f"{path}: [law] {exc}") from None
+        raise synth.DesignError(f"{path}: [law] {exc}", figures=getattr(exc, "figures", None),
+                                binding=getattr(exc, "binding", None)) from None
     law = _checked_law(family, design, fam_name, path, plant)
     scenario, own_duration = None, None
     if with_scenario:
