@@ -26,7 +26,8 @@ def test_every_case_is_a_valid_design_file(tmp_path, robot):
 
 
 def test_the_failure_line_names_the_limit():
-    text = ("FAILED a.toml: VerificationFailed: a: ...; the limit: the board's torque step on joint 'j' is 0.167\n"
-            "summary: x")
+    text = ("== a.toml\nrefused: a.toml: VerificationFailed: a: ...; the limit: the board's torque step on joint 'j' "
+            "is 0.167\n   its options, figures and the binding figure: b/a/refused.md\nsummary: x")
     assert foreign_sweep.first_failure(text) == "VerificationFailed: the board's torque step on joint 'j' is 0.167"
-    assert foreign_sweep.first_failure("checks passed") == ""
+    assert foreign_sweep.first_failure("failed (an internal error): a.toml: KeyError: 'x'") == "KeyError: 'x'"
+    assert foreign_sweep.first_failure("ready to flash: b/a/report.md in 1 s; checks passed: per_step") == ""

@@ -159,7 +159,8 @@ def test_a_gated_design_that_is_not_ready_fails_and_installs_nothing(tmp_path):
     path = _unready_design(tmp_path, "gate")
     with pytest.raises(VerificationFailed, match="board readiness: not ready to flash"):
         build(path, tmp_path / "out", duration=0.5, with_plots=False, check_golden=False)
-    assert not (tmp_path / "out" / path.stem).exists()
+    # nothing of the build is installed; the refusal leaves its figures alone (issue 29, verify.driver.refused)
+    assert [f.name for f in (tmp_path / "out" / path.stem).iterdir()] == ["refused.md"]
 
 
 def test_the_image_of_a_ready_design_is_installed(tmp_path):

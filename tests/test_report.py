@@ -156,7 +156,7 @@ def test_summary_names_the_command_and_marks_the_short_runs(builds):
     assert "Written by `python -m verify.driver.pipeline " + " ".join(builds["argv_bare"]) + "`" in text
     rows = {r.split("]")[0].strip("| ["): r for r in text.splitlines() if r.startswith("| [")}
     assert set(rows) == {"arm2_pdff", "bare_preview"}
-    assert f"| 1 s of {BARE_OWN_RUN_S:g} s | not applicable | **short run: not a full verification** |" \
+    assert f"| 1 s of {BARE_OWN_RUN_S:g} s | no campaign | **short run: not a full verification** |" \
         in rows["bare_preview"]
     # arm2_pdff: its circle lasts 2 s (designs/arm2_pdff.toml), the full campaign's runs too; this one: 32 of
     # the 1375 runs, 0.2 s each

@@ -434,7 +434,10 @@ def design(plant, *, rate_hz: float, **options) -> HinfBlockDesign:
             f"hinf_block: gamma = {gamma:.6g} is within {GAMMA_ABOVE_STAR:g} of the smallest achievable level "
             f"gamma* = {max(gstar):.6g} (bisection brackets {[list(b) for b in brackets]}): the game Riccati "
             f"solution blows up at gamma*, so the gains there are decided by rounding; choose gamma >= "
-            f"{(1.0 + GAMMA_ABOVE_STAR) * max(gstar):.6g}")
+            f"{(1.0 + GAMMA_ABOVE_STAR) * max(gstar):.6g}",
+            figures={"gamma": gamma, "gamma_star": list(gstar), "gamma_star_brackets": [list(b) for b in brackets]},
+            binding={"figure": "gamma", "value": gamma, "bound": (1.0 + GAMMA_ABOVE_STAR) * max(gstar),
+                     "bound_name": f"(1 + {GAMMA_ABOVE_STAR:g}) gamma*", "must": "above"})
     readings = (_one_joint_readings(delta, gamma, L[0][0, 0], L[1][0, 0], Cp, Dp)
                 if _is_multiple_of_identity(L[0]) and _is_multiple_of_identity(L[1]) else {})
     rho = {h: float(np.abs(np.linalg.eigvals(sampled_loop(n, delta, L, s1.F, s2.F, hold=h))).max())

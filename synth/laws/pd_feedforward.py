@@ -381,17 +381,25 @@ def design(plant, *, rate_hz: float, **options) -> PDFeedforwardDesign:
         gains_from = "given"
     kps = np.linalg.eigvalsh(S @ Kp @ S)  # of K~p, the bounds' coordinates
     kp_min = float(kps.min())
+    # what a refusal shows of the design so far (refused.md): the certified constants and the gains' origin
+    so_far = {"k_M": bounds.k_M, "k_C1": bounds.k_C1, "k_C2": bounds.k_C2, "k_g": bounds.k_g, "m_min": bounds.m_min,
+              "m_max": bounds.m_max, "sup_v_d": v_sup, "sup_a_d": a_sup, "k_h": k_h, "bandwidth": bandwidth,
+              "gain_shape": opt["gain_shape"], "gains_from": gains_from, "Kp_diag": np.diag(Kp).tolist(),
+              "lambda_min_Kp": kp_min}
     if kp_min <= k_h:
         raise DesignError(
             f"lambda_min(Kp) = {kp_min:.4g} is not above the equilibrium-uniqueness bound "
             f"k_M sup|a_d| + k_C2 sup|v_d|^2 + k_g = {k_h:.4g} (seed 002, Sec. III-A); raise kp above "
-            f"{k_h:.4g} or slow the desired trajectory")
+            f"{k_h:.4g} or slow the desired trajectory", figures=so_far,
+            binding={"figure": "lambda_min(Kp)", "value": kp_min, "bound": k_h, "bound_name": "k_h", "must": "above"})
     kv_min = kv_lower_bound(kp_min, bounds=bounds, k_h=k_h, v_sup=v_sup)
     if not np.isfinite(kv_min):
         raise DesignError(
             f"lambda_min(Kp) = {kp_min:.4g} is above the uniqueness bound k_h = {k_h:.4g} but no Kv = kv I passes "
             "the Lyapunov test of seed 002 Sec. III-B for it (it needs lambda_min(Kp) > 2 k_h at least); raise kp "
-            "(or kp_factor) or slow the desired trajectory")
+            "(or kp_factor) or slow the desired trajectory", figures=so_far,
+            binding={"figure": "lambda_min(Kp)", "value": kp_min, "bound": 2 * k_h, "bound_name": "2 k_h",
+                     "must": "above"})
     if kv is None:
         Kv = max(kv_factor * kv_min, 2 * zeta * bandwidth * bounds.m_max) * G
     else:
@@ -399,11 +407,14 @@ def design(plant, *, rate_hz: float, **options) -> PDFeedforwardDesign:
     kvd = np.diag(Kv)
     kvs = np.linalg.eigvalsh(S @ Kv @ S)
     margin, eps = stability_margin(kp_min, kvs.min(), kvs.max(), bounds=bounds, k_h=k_h, v_sup=v_sup)
+    so_far.update(kv_min=kv_min, Kv_diag=kvd.tolist())
     if margin <= 0:
         raise DesignError(
             f"Kv = diag({', '.join(f'{v:.4g}' for v in kvd)}) is not certified locally exponentially stable "
             f"by the Lyapunov bound for lambda_min(Kp) = {kp_min:.4g}: need Kv = kv I with kv above "
-            f"{kv_min:.4g} (and not so large that the cross term dominates); see synth.laws.pd_feedforward")
+            f"{kv_min:.4g} (and not so large that the cross term dominates); see synth.laws.pd_feedforward",
+            figures=so_far, binding={"figure": "the Lyapunov margin of seed 002 Sec. III-B", "value": margin,
+                                     "bound": 0.0, "bound_name": "0", "must": "above"})
     rho, rho_t = sampled_radius(plant, reference, Kp, Kv, 1.0 / rate_hz)
     if opt["check_sampled"] and rho >= 1.0:
         raise DesignError(
@@ -418,7 +429,9 @@ def design(plant, *, rate_hz: float, **options) -> PDFeedforwardDesign:
             f"and kv > {kv_min:.4g} N m s/rad (k_M {bounds.k_M:.3g}, k_C1 {bounds.k_C1:.3g}, k_C2 {bounds.k_C2:.3g}, "
             f"k_g {bounds.k_g:.3g}, sup|v~_d| {v_sup:.3g}, sup|a~_d| {a_sup:.3g}). Raise rate_hz, slow "
             f"the reference, narrow box_margin (now {opt['box_margin']:g} rad), or pass check_sampled = false to run "
-            "it anyway")
+            "it anyway", figures=dict(so_far, rho_sampled_time=rho_t),
+            binding={"figure": "spectral radius of the sampled loop", "value": rho, "bound": 1.0, "bound_name": "1",
+                     "must": "below"})
     return PDFeedforwardDesign(plant=plant, Kp=Kp, Kv=Kv, bounds=bounds, v_sup=float(v_sup), a_sup=float(a_sup),
                                k_h=float(k_h), kv_min=float(kv_min), eps=eps, margin=margin,
                                rate_hz=float(rate_hz), gains_from=gains_from, rho_sampled=rho,

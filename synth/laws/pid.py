@@ -240,7 +240,11 @@ def design(plant, *, rate_hz: float, **options) -> PIDDesign:
             + (f", the most the coupling of M allows at {rate_hz:g} Hz (the fastest pole omega sigma_max, "
                f"sigma_max = {coupled_pole_ratio(M_mid, G):.3g}, at the board's velocity filter corner)"
                if opt["omega"] is None else "")
-            + ": raise omega (and rate_hz), or use a law with gravity compensation (pd_feedforward, hinf_pd_gravity)")
+            + ": raise omega (and rate_hz), or use a law with gravity compensation (pd_feedforward, hinf_pd_gravity)",
+            figures={"omega": omega, "sag_rad": sag.tolist(), "half_range_share_rad": room.tolist(),
+                     "gravity_torque_mid": g_mid.tolist()},
+            binding={"figure": f"gravity sag of joint '{plant.joint_names[j]}' (rad)", "value": float(sag[j]),
+                     "bound": float(room[j]), "bound_name": f"{SAG_FRACTION_MAX:g} of its half range", "must": "below"})
     # Ti = Kp / Ki = 3 / omega, Td = Kd / Kp = 1 / omega whatever G: Tt = sqrt(Ti Td) per joint
     Tt = np.full(len(m), np.sqrt(3.0) / omega) if opt["anti_windup"] else np.full(len(m), np.inf)
     tau = np.asarray(plant.tau_max, float)

@@ -56,7 +56,8 @@ def full_campaign(design_path, out_root, *, client, runs: int | None = None, wit
         out = stage(st, art, spec, short=False, client=client, runs=runs)
         failed = [c for c in out.checks if not c.passed]
         scope = verification_scope(command=command, run_s=None, design_run_s=None, campaign=out.metrics,
-                                   full_campaign_run_s=st.cfg["campaign"].get("duration") or st.scenario.duration)
+                                   full_campaign_run_s=st.cfg["campaign"].get("duration") or st.scenario.duration,
+                                   firmware_loop=None)
         metrics = _json_safe({"design": st.name, "campaign": out.metrics, "scope": scope,
                               "checks": [c.as_dict() for c in out.checks]})
         if failed:

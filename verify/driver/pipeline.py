@@ -46,7 +46,7 @@ from synth import contract
 from synth.errors import ContractError
 from synth.options import OptionError
 
-from ..board import table as board_mod, firmware_loop
+from ..board import assumptions as board_assumptions, table as board_mod, firmware_loop
 from ..campaigns import campaign as campaign_mod
 from . import design_file
 from ..loops import divergence, plant_sim, progress
@@ -58,6 +58,7 @@ from ..checks.per_step import (certificate_comparison, host_certificate, host_st
 from ..loops.numpy_runs import load_numpy_run, numpy_run_key, process_alive, store_numpy_run
 from ..checks.metrics import trajectory_agreement, tracking_metrics
 from ..reporting.report import plot_campaign, plot_firmware_loop, plot_measured_loop, plot_tracking, write_report
+from ..reporting.verdict import console_line, refused_line
 from ..scenarios import Check, Compared, scenario_module
 from .stages import (MAX_RUN_SAMPLES, Stages, VerificationFailed, _json_safe, board_margins, board_of, board_timing,  # noqa: F401
                      firmware_budget, prepare, prepare_config)
@@ -96,6 +97,12 @@ class BuildFailed(RuntimeError):
         # a LoopDiverged says so itself; any other cause is named by its class
         what = "" if isinstance(cause, divergence.LoopDiverged) else f"{type(cause).__name__}: "
         super().__init__(f"{design}: the build stopped in stage '{stage}': {what}{cause}; nothing installed")
+
+
+#: what a build refuses with (its console line says "refused"; verify.driver.refused writes its figures): bad
+#: input and design problems (ValueError: DesignFileError, OptionError, DesignError, ContractError), a failed check,
+#: a stage that failed on its numbers, a build of the generated C that failed its gates; anything else is a defect
+REFUSALS = (ValueError, VerificationFailed, BuildFailed, codegen.CodegenError)
 
 
 NUMPY_RUNS_DIR = ".numpy_runs"
@@ -324,13 +331,15 @@ def measured_loop(st: Stages, art, spec, traj_c) -> tuple:
     return metrics, checks, traj
 
 
-def build_scope(st: Stages, campaign: dict, command: str) -> dict:
-    """metrics ``scope``: this build's run and campaign against the design's own and the statement's N."""
+def build_scope(st: Stages, campaign: dict, command: str, firmware_loop=None) -> dict:
+    """metrics ``scope``: this build's run, campaign and firmware in the loop against the design's own run and
+    the statement's N."""
     from ..reporting.report import verification_scope
 
     table = st.cfg.get("campaign") or {}
     return verification_scope(command=command, run_s=st.scenario.duration, design_run_s=st.own_duration,
-                              campaign=campaign, full_campaign_run_s=table.get("duration") or st.own_duration)
+                              campaign=campaign, full_campaign_run_s=table.get("duration") or st.own_duration,
+                              firmware_loop=firmware_loop)
 
 
 def _call_text(design_path, out_root, duration) -> str:
@@ -401,17 +410,35 @@ def build(design_path, out_root="build", *, duration: float | None = None, updat
         The design could not be built (nothing was installed).
     """
     stage = ["prepare: plant, reference, design, law, scenario"]  # what the build is doing, for BuildFailed
+    seen = {}  # what the build reached (its stages, board, metrics): a refusal shows it (verify.driver.refused)
     try:
-        return _build(design_path, out_root, stage, duration=duration, update_golden=update_golden,
+        return _build(design_path, out_root, stage, seen, duration=duration, update_golden=update_golden,
                       with_plots=with_plots, check_golden=check_golden, command=command)
     except NUMERIC_ERRORS as exc:  # numbers a stage could not handle: name the design, the stage and the cause
-        raise BuildFailed(design_path, stage[0], exc) from exc
+        failure = BuildFailed(design_path, stage[0], exc)
+        _record_refusal(failure, design_path, out_root, seen, command or _call_text(design_path, out_root, duration))
+        raise failure from exc
+    except REFUSALS as exc:
+        _record_refusal(exc, design_path, out_root, seen, command or _call_text(design_path, out_root, duration))
+        raise
 
 
-def _build(design_path, out_root, stage: list, *, duration, update_golden, with_plots, check_golden,
+def _record_refusal(exc: BaseException, design_path, out_root, seen: dict, command: str) -> None:
+    """``<out>/<design>/refused.md`` of a refusal (:func:`verify.driver.refused.record`), named on ``exc``."""
+    from . import refused
+
+    try:
+        exc.refusal_record = refused.record(design_path, out_root, exc, command=command, st=seen.get("st"),
+                                            metrics=seen.get("metrics"), has_board=seen.get("has_board"))
+    except Exception as err:  # the page is the refusal's evidence, not the refusal: never hide the refusal behind it
+        exc.refusal_record = None
+        exc.add_note(f"(its refused.md could not be written: {type(err).__name__}: {err})")
+
+
+def _build(design_path, out_root, stage: list, seen: dict, *, duration, update_golden, with_plots, check_golden,
            command) -> Path:
-    """:func:`build`'s stages; ``stage[0]`` says which one runs."""
-    st = prepare(design_path, duration=duration)
+    """:func:`build`'s stages; ``stage[0]`` says which one runs, ``seen`` keeps what a refusal shows."""
+    st = seen["st"] = prepare(design_path, duration=duration)
     cfg, name, design, law, scenario = st.cfg, st.name, st.design, st.law, st.scenario
     out_root = Path(out_root)
     out_root.mkdir(parents=True, exist_ok=True)
@@ -420,6 +447,7 @@ def _build(design_path, out_root, stage: list, *, duration, update_golden, with_
     try:
         stage[0] = "code generation"
         spec, no_board = board_of(st)
+        seen["has_board"] = spec is not None
         art = codegen.emit(law, tmp, prefix=cfg["codegen"]["prefix"], target=cfg["codegen"].get("target", True),
                            board=spec)
         _fault_point("after_codegen")
@@ -461,10 +489,11 @@ def _build(design_path, out_root, stage: list, *, duration, update_golden, with_
             spec, latency, budget, budget_checks = board_timing(art, spec, traj_c)
             measured, measured_checks, traj_m = measured_loop(st, art, spec, traj_c)
             measured["output_latency"] = latency
+            assumed = board_assumptions.assess(st.cfg.get("board", {}), spec, measured.get("resolution"))
             checks += measured_checks
             margins = board_margins(st, spec, latency)
         else:
-            latency, margins = None, {"applies": False, "reason": no_board}
+            latency, margins, assumed = None, {"applies": False, "reason": no_board}, None
             budget, budget_checks = firmware_budget(art, None, traj_c)
             measured, traj_m = {"applies": False, "reason": no_board}, None
             checks.append(Check.not_applicable("measured_loop", f"no board layer: {no_board}"))
@@ -516,13 +545,14 @@ def _build(design_path, out_root, stage: list, *, duration, update_golden, with_
             "scenario": scen_metrics,
             "measured_loop": measured,
             "board_readiness": ready,
+            "board_assumptions": assumed,
             "loop_margins": margins,
             "budget": budget,
             "firmware_in_the_loop": fil,
             "campaign": camp.metrics,
             "variants": rows,
             "variants_summary": vsummary,
-            "scope": build_scope(st, camp.metrics, command or _call_text(design_path, out_root, duration)),
+            "scope": build_scope(st, camp.metrics, command or _call_text(design_path, out_root, duration), fil),
             "codegen": {"prefix": art.prefix, "digest": art.digest,
                         "target": "built" if art.target_elf else manifest.get("target", "skipped"),
                         "sizes": art.sizes},
@@ -538,6 +568,7 @@ def _build(design_path, out_root, stage: list, *, duration, update_golden, with_
         metrics["verification"] = "pass" if all(c.passed for c in checks) else "fail"
         failed = [c for c in checks if not c.passed]
         if failed:
+            seen["metrics"] = metrics
             raise VerificationFailed(name, failed)
         if update_golden:
             golden.update(st.path, metrics, duration)
@@ -606,12 +637,10 @@ def _build_one(design: Path, out_root: Path, duration, update_golden: bool = Fal
         out = build(design, out_root, duration=duration, update_golden=update_golden, with_plots=with_plots,
                     check_golden=check_golden, command=command)
     except Exception as exc:  # report every design, then fail
-        return design, False, f"FAILED {design}: {type(exc).__name__}: {exc}"
+        return design, False, refused_line(design, exc, refusal=isinstance(exc, REFUSALS),
+                                           record=getattr(exc, "refusal_record", None))
     m = json.loads((out / "metrics.json").read_text())
-    checks = ", ".join(c["name"] for c in m["checks"])
-    return design, True, (f"   -> {out}/report.md in {time.perf_counter() - t0:.1f} s; checks passed: {checks}; "
-                          f"per-step max rel |u_C - u_numpy| = {m['per_step']['max_rel_u']:.2e} "
-                          f"({m['per_step']['bound']['max_ratio']:.2f} of its float32 bound)")
+    return design, True, console_line(m, report=out / "report.md", seconds=time.perf_counter() - t0)
 
 
 def _expected_work(design: Path) -> float:

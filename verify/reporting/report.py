@@ -130,11 +130,26 @@ def plot_measured_loop(trajs: dict, out_dir: Path, *, output_names, u_names, u_m
 
 #: the words a report and summary.md put on a build that verified less than the design and the statement ask
 SHORT_RUN = "short run: not a full verification"
+#: the words a build gets only when every part of its statement ran at full length (issue 29)
+FULL_VERIFICATION = "Full verification"
+#: a length this close to the asked one (relative) is the asked one: a window of n periods against a run of
+#: n periods differs by the rounding of n x T only
+SAME_LENGTH_REL = 1e-6
+
+
+def _shorter(got: float, asked: float) -> bool:
+    return got < asked * (1 - SAME_LENGTH_REL)
 
 
 def verification_scope(*, command: str, run_s: float | None, design_run_s: float | None, campaign: dict,
-                       full_campaign_run_s: float | None) -> dict:
+                       full_campaign_run_s: float | None, firmware_loop) -> dict:
     """What a build verified against what the design and the campaign's statement ask (metrics ``scope``).
+
+    A build is a full verification only when every part of its statement ran at full length: the
+    design's whole run, the campaign with its statement's N runs of the full campaign's length, and
+    (a design with a board) firmware in the loop over the whole run. Anything less is "short", with a
+    sentence per part left out or cut short; a design without a campaign is short ("no campaign"), never
+    full (issue 29).
 
     Parameters
     ----------
@@ -147,15 +162,21 @@ def verification_scope(*, command: str, run_s: float | None, design_run_s: float
         N = ceil(ln(1/delta) / ln(1/(1 - epsilon))), 1375 for the defaults), ``duration_s``.
     full_campaign_run_s : float or None
         The run length of the full campaign (``[campaign] duration``, else the design's run).
+    firmware_loop : dict, str or None
+        ``metrics["firmware_in_the_loop"]``: its ``window_s`` against the design's run; ``applies`` False for a
+        design without a board (not part of its statement); a string when it was skipped (no target build);
+        None where the page runs no firmware (the full campaign's page).
 
     Returns
     -------
     dict
-        The figures, ``short`` (True when the run or the campaign is shorter than asked) and ``shortfalls``
-        (a sentence each).
+        The figures, ``short`` (True unless every part ran at full length) and ``shortfalls`` (a sentence each).
     """
     shortfalls = []
-    if run_s is not None and design_run_s is not None and run_s < design_run_s * (1 - 1e-9):
+    if run_s is None:
+        shortfalls.append("this page holds the campaign alone: the design's own run and firmware in the loop are "
+                          "its build's (`make synth`, `make fil`)")
+    elif design_run_s is not None and _shorter(run_s, design_run_s):
         shortfalls.append(f"the run is {run_s:g} s of the design's {design_run_s:g} s")
     camp = {"applies": bool(campaign.get("applies"))}
     if camp["applies"]:
@@ -164,17 +185,32 @@ def verification_scope(*, command: str, run_s: float | None, design_run_s: float
         if camp["runs"] < camp["required_runs"]:
             shortfalls.append(f"the campaign has {camp['runs']} of the {camp['required_runs']} runs its statement "
                               f"needs")
-        if full_campaign_run_s is not None and camp["run_s"] < full_campaign_run_s * (1 - 1e-9):
+        if full_campaign_run_s is not None and _shorter(camp["run_s"], full_campaign_run_s):
             shortfalls.append(f"each campaign run is {camp['run_s']:g} s of the full campaign's "
                               f"{full_campaign_run_s:g} s")
     else:
         camp["reason"] = campaign.get("reason", "not run")
+        shortfalls.append(f"no campaign ({camp['reason']}): no robustness statement")
+    fil = {"applies": run_s is not None}
+    if isinstance(firmware_loop, dict) and firmware_loop.get("applies") is False:
+        fil = {"applies": False, "reason": firmware_loop.get("reason", "no board")}
+    elif isinstance(firmware_loop, dict):
+        fil["run_s"] = firmware_loop.get("window_s")
+        fil["full_run_s"] = design_run_s
+        if fil["run_s"] is None:
+            shortfalls.append("firmware in the loop did not run: " + "; ".join(firmware_loop.get("failures", [])))
+        elif design_run_s is not None and _shorter(fil["run_s"], design_run_s):
+            shortfalls.append(f"firmware in the loop ran {fil['run_s']:g} s of the design's {design_run_s:g} s "
+                              "(`make fil` runs all of it)")
+    elif isinstance(firmware_loop, str):
+        fil["reason"] = firmware_loop
+        shortfalls.append(f"no firmware in the loop ({firmware_loop})")
     return {"command": command, "run_s": run_s, "design_run_s": design_run_s, "campaign": camp,
-            "short": bool(shortfalls), "shortfalls": shortfalls}
+            "firmware_loop": fil, "short": bool(shortfalls), "shortfalls": shortfalls}
 
 
 def scope_lines(scope: dict) -> list[str]:
-    """The top of report.md: the command, the run length and the campaign against what is asked, short or not."""
+    """The top of report.md: the command, the run, the campaign and firmware in the loop against what is asked."""
     c = scope["campaign"]
     rows = []
     if scope["run_s"] is not None:
@@ -184,9 +220,20 @@ def scope_lines(scope: dict) -> list[str]:
         rows.append(f"| robustness campaign | {c['runs']} runs of {c['run_s']:g} s | {c['required_runs']} runs{full} "
                     f"(the statement at ε = {c['epsilon']:g}, δ = {c['delta']:g}: N = ⌈ln(1/δ) / ln(1/(1 − ε))⌉) |")
     else:
-        rows.append(f"| robustness campaign | not applicable: {c['reason']} | - |")
+        rows.append(f"| robustness campaign | no campaign: {c['reason']} | a `[campaign]` table and its statement's "
+                    "N runs |")
+    f = scope.get("firmware_loop") or {}
+    if f.get("applies") and f.get("run_s") is not None:
+        rows.append(f"| firmware in the loop | {f['run_s']:g} s | {f['full_run_s']:g} s (the design's run; "
+                    "`make fil`) |")
+    elif f.get("applies"):
+        rows.append(f"| firmware in the loop | did not run{': ' + f['reason'] if f.get('reason') else ''} | the "
+                    "design's run |")
+    elif "reason" in f:
+        rows.append(f"| firmware in the loop | not part of this design: {f['reason']} | - |")
     verdict = (f"**{SHORT_RUN}**: " + "; ".join(scope["shortfalls"]) + "." if scope["short"] else
-               "**Full verification**: the design's whole run and every run the campaign's statement needs.")
+               f"**{FULL_VERIFICATION}**: the design's whole run, every run the campaign's statement needs at its "
+               "full length, and firmware in the loop over the whole run.")
     return ["## What this build verified", "",
             f"Written by `{scope['command']}`. Every figure in this report is of the runs of that build.", "",
             "| | this build | asked |", "|---|---|---|", *rows, "", verdict, ""]
@@ -552,6 +599,7 @@ def write_report(out_dir: Path, *, name: str, title: str, design, law, scenario,
                  plots: list[str], variant_lines: list[str] = ()) -> None:
     """Write ``report.md``: design, law, verification, closed-loop results, variants, generated code."""
     from ..checks.readiness import verdict_lines
+    from .verdict import assumption_lines
 
     m = metrics
     lines = [f"# {name}: {title}", ""]
@@ -559,6 +607,7 @@ def write_report(out_dir: Path, *, name: str, title: str, design, law, scenario,
         lines += scope_lines(m["scope"])
     if m.get("board_readiness"):
         lines += verdict_lines(m["board_readiness"])
+    lines += assumption_lines(m.get("board_assumptions"))
     lines += [f"Law: {law.source}.", ""]
     lines += ["## Design", ""] + list(design.report_lines()) + [""]
     lines += checks_lines(m["checks"])
@@ -653,7 +702,7 @@ def _scope_cells(m: dict) -> tuple[str, str, str]:
     c = sc["campaign"]
     full = f" of {c['full_run_s']:g} s" if c.get("full_run_s") is not None else ""
     camp = (f"{c['runs']} of {c['required_runs']}, each {c['run_s']:g} s{full}" if c["applies"]
-            else "not applicable")
+            else "no campaign")
     return run, camp, (f"**{SHORT_RUN}**" if sc["short"] else "full")
 
 
@@ -684,8 +733,9 @@ def summary_text(metrics: list, failures: dict, *, command: str) -> str:
             f"Written by `{command}` from each `<design>/metrics.json` in this folder"
             + (f"; some builds listed were written by an earlier command: {', '.join(f'`{c}`' for c in others)}"
                if others else "") + ". "
-            f"A build is \"{SHORT_RUN}\" when its run is shorter than its design's or its robustness campaign "
-            "has fewer runs (or shorter ones) than its statement needs; its report says which.\n\n"
+            f"A build is \"{SHORT_RUN}\" unless every part of its statement ran at full length: its design's "
+            "whole run, its robustness campaign with every run its statement needs (a build without a campaign is "
+            "short), and firmware in the loop over the whole run; its report says what was left out.\n\n"
             + "\n".join(rows) + "\n")
     if failures:
         text += "\n## Failed in the last run (the previous build, if any, is kept)\n\n"

@@ -7,8 +7,9 @@ shorter; 1 kHz, 100 Hz for the seed-000 families; the generic
 ``joint_tracking`` experiment; no ``[law.options]``, no ``[board]``),
 builds each with ``python -m verify.driver.pipeline --duration 2 --no-golden
 --no-plots`` in a subprocess with a time limit, and writes
-``table.md`` and ``table.json``: per case, built or not, the seconds and
-the message's first failure (the limit it names). ``--actuator
+``table.md`` and ``table.json``: per case, built or not, the seconds,
+the message's first failure (the limit it names) and, for a refused case,
+its ``refused.md`` (the options in force, the gains, the binding figure). ``--actuator
 ROBOT=N`` states ``[board] actuator_constant = N`` for one robot (the
 option a refusal names when the URDF's effort limit is a placeholder).
 
@@ -85,8 +86,9 @@ def design_text(robot: str, family: str, actuator: float | None = None) -> str:
 
 
 def first_failure(text: str) -> str:
-    """The build's failure, from "FAILED <file>: <error>: <message>": the named limit when it states one."""
-    m = re.search(r"FAILED \S+: (\w+): (.*)", text)
+    """The build's failure, from its console line "refused: <file>: <error>: <message>" (or "failed (...): ..." for
+    an internal error): the named limit when it states one."""
+    m = re.search(r"^(?:refused|failed \([^)]*\)): \S+: (\w+): (.*)", text, flags=re.MULTILINE)
     if not m:
         return ""
     kind, msg = m.groups()
@@ -111,8 +113,10 @@ def run_case(out: Path, robot: str, family: str, actuator: float | None) -> dict
     seconds = time.monotonic() - t0
     (out / f"{name}.log").write_text(text, encoding="utf-8")
     internal = bool(re.search(r"Traceback|LinAlgError|RuntimeWarning", text))
+    record = out / "build" / name / "refused.md"  # a refused case's options, gains and binding figure
     return {"case": name, "built": rc == 0, "rc": rc, "seconds": round(seconds, 1), "timeout": rc is None,
-            "internal_error": internal, "failure": first_failure(text)}
+            "internal_error": internal, "failure": first_failure(text),
+            "refused_md": str(record.relative_to(out)) if rc != 0 and record.is_file() else None}
 
 
 def main(argv=None) -> int:
@@ -138,9 +142,10 @@ def main(argv=None) -> int:
             print(f"{r['case']}: {'built' if r['built'] else 'not built'} in {r['seconds']} s"
                   + ("" if r["built"] else f" - {r['failure'][:150]}"), flush=True)
     (out / "table.json").write_text(json.dumps(rows, indent=1), encoding="utf-8")
-    lines = ["| case | built | seconds | first failure (the limit it names) |", "|---|---|---|---|"]
+    lines = ["| case | built | seconds | first failure (the limit it names) | its figures |", "|---|---|---|---|---|"]
     lines += [f"| {r['case']} | {'yes' if r['built'] else 'timeout' if r['timeout'] else 'no'} | {r['seconds']} | "
-              f"{r['failure'].replace('|', '/')} |" for r in rows]
+              f"{r['failure'].replace('|', '/')} | "
+              + (f"[refused.md]({r['refused_md']})" if r["refused_md"] else "-") + " |" for r in rows]
     lines += ["", f"{sum(r['built'] for r in rows)} of {len(rows)} built; slowest "
               f"{max(r['seconds'] for r in rows):g} s; internal errors: {sum(r['internal_error'] for r in rows)}"]
     (out / "table.md").write_text("\n".join(lines) + "\n", encoding="utf-8")
