@@ -178,6 +178,18 @@ def test_default_bandwidth_keeps_the_fastest_pole_at_the_board_filter(arm2, circ
     assert "w = 30 rad/s" in pdf.design(arm2, rate_hz=1000.0, reference=circle, **SEED, bandwidth=30.0).gains_from
 
 
+def test_the_chosen_kp_says_which_rule_binds(arm2, circle):
+    """Without kp, Kp = max(kp_factor k_h, w^2 m_max): the design says which term set it (issue 29: a bandwidth
+    raised under a binding bound changes nothing), and the term it names is the gain it chose."""
+    for bandwidth, term in ((1.0, "3 k_h = "), (30.0, "w² m_max = ")):
+        d = pdf.design(arm2, rate_hz=1000.0, reference=circle, **SEED, bandwidth=bandwidth)
+        named = float(d.gains_from.split(term, 1)[1].split(" ", 1)[0])
+        assert d.gains_from.split("; ")[-1].startswith(f"{term}{named:.4g} binds")
+        assert named == pytest.approx(float(np.diag(d.Kp).min()), rel=1e-3)  # 4 significant digits
+        other = 3 * d.k_h if term.startswith("w") else bandwidth ** 2 * d.bounds.m_max
+        assert other < named
+
+
 @pytest.mark.parametrize("shape", ["joint_inertia", "inertia_matrix"])
 def test_inertia_coordinates_give_gains_in_proportion_to_the_inertia(arm2, circle, shape):
     """gain_shape "joint_inertia" (the default): S = diag(M(q_c))^-1/2, "inertia_matrix": S = M(q_c)^-1/2, q_c the

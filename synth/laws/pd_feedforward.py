@@ -372,10 +372,15 @@ def design(plant, *, rate_hz: float, **options) -> PDFeedforwardDesign:
     if bandwidth is None:  # derived from the rate, the board's estimator and the robot (default_bandwidth)
         bandwidth = default_bandwidth(rate_hz, zeta, bounds.m_min, bounds.m_max)
     if kp is None:
-        Kp = max(kp_factor * k_h, bandwidth ** 2 * bounds.m_max) * G
+        kp_bound, kp_bandwidth = kp_factor * k_h, bandwidth ** 2 * bounds.m_max
+        Kp = max(kp_bound, kp_bandwidth) * G
+        # which of the two sets Kp: a user who raises the bandwidth under a binding bound changes nothing (issue 29)
+        binds = (f"{kp_factor:g} k_h = {kp_bound:.4g} binds (w² m_max = {kp_bandwidth:.4g}: the bandwidth does not "
+                 "set Kp)" if kp_bound >= kp_bandwidth else
+                 f"w² m_max = {kp_bandwidth:.4g} binds ({kp_factor:g} k_h = {kp_bound:.4g})")
         gains_from = (f"chosen: max({kp_factor} k_h, w² m_max), w = {bandwidth:.4g} rad/s"
                       + {"scalar": "", "joint_inertia": ", times M_ii(q_c) per joint",
-                         "inertia_matrix": ", times M(q_c)"}[opt["gain_shape"]])
+                         "inertia_matrix": ", times M(q_c)"}[opt["gain_shape"]] + f"; {binds}")
     else:
         Kp = _diag_gain("kp", kp, n)
         gains_from = "given"
