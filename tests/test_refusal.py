@@ -58,6 +58,9 @@ def test_a_design_time_refusal_writes_its_figures_and_nothing_else(tmp_path):
     assert _table_row(page, "`kp`")[1:3] == ["10", "design file"]
     assert _table_row(page, "`zeta`")[1:3] == ["1", "**default**"]
     assert _table_row(page, "`seed`")[1:3] == ["0", "**default**"]  # [campaign]
+    assert _table_row(page, "`cutoff_hz`")[1:3] == ["150", "design file"]  # [board]
+    assert _table_row(page, "`robot`")[1:3] == ["arm2", "design file"]  # [plant]
+    assert "The table as the design file gives it" not in page  # every table's options were shown in force
     assert "`make synth`" not in page and "Refused by `verify.driver.pipeline.build(" in page
 
 

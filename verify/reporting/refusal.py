@@ -37,7 +37,7 @@ def _schema_rows(schema, given: dict, *, skip=()) -> list[str]:
     """One row per option of ``schema``: its value in force and whether the design file gave it."""
     rows = ["| option | value in force | from | unit | meaning |", "|---|---|---|---|---|"]
     # an option the pipeline fills in itself (a family's r(t): the [reference] table) is not the table's to give
-    filled = {name: None for name in skip if name in schema.names and name not in given}
+    filled = {name: None for name in skip if name in schema.names and name not in given and schema[name].required}
     try:
         values = schema.validate({**filled, **given})
     except ValueError as exc:  # the table itself was refused: show what it says, and why
@@ -84,20 +84,33 @@ def options_lines(cfg: dict, path, *, has_board: bool | None) -> list[str]:
              "### `[law]`", "", "| option | value in force | from |", "|---|---|---|",
              f"| `family` | {_escape(str(law['family']))} | design file |",
              f"| `rate_hz` | {_value(law['rate_hz'])} | design file |", ""]
+    plant = cfg["plant"]
+    lines += ["### `[plant]`", "", "| option | value in force | from |", "|---|---|---|"]
+    lines += [f"| `{k}` | {_escape(str(plant[k]))} | design file |" for k in ("robot", "urdf") if k in plant]
+    lines += [f"| `options.{k}` | {_value(v)} | design file |" for k, v in plant.get("options", {}).items()] + [""]
+
+    def schema_of(title, get):
+        try:
+            return get()
+        except (ValueError, ImportError) as exc:  # the table names what does not exist: say so, and go on
+            lines.extend([f"### `{title}`", "", f"Not shown: {_escape(str(exc))}.", ""])
+            return None
+
     sections = []
-    try:
-        fam = synth.family(law["family"], base_dir=path.parent)
+    fam = schema_of("[law.options]", lambda: synth.family(law["family"], base_dir=path.parent))
+    if fam is not None:
         sections.append(("[law.options]", fam.OPTIONS, law.get("options", {}), ("reference",)))
-    except (ValueError, ImportError) as exc:
-        lines += ["### `[law.options]`", "", f"The family could not be loaded: {_escape(str(exc))}.", ""]
     if "reference" in cfg:
-        ref = {k: v for k, v in cfg["reference"].items() if k != "kind"}
-        fn = references.constructor(cfg["reference"]["kind"])
-        lines += [f"`[reference] kind = \"{cfg['reference']['kind']}\"`", ""]
-        sections.append(("[reference]", getattr(fn, "OPTIONS", None), ref, ()))
-    scen = {k: v for k, v in cfg["scenario"].items() if k != "kind"}
-    sections.append((f"[scenario] (kind = \"{cfg['scenario']['kind']}\")",
-                     getattr(scenario_module(cfg["scenario"]["kind"]), "OPTIONS", None), scen, ("reference",)))
+        kind = cfg["reference"]["kind"]
+        fn = schema_of("[reference]", lambda: references.constructor(kind))
+        if fn is not None:
+            sections.append((f"[reference] (kind = \"{kind}\")", getattr(fn, "OPTIONS", None),
+                             {k: v for k, v in cfg["reference"].items() if k != "kind"}, ()))
+    kind = cfg["scenario"]["kind"]
+    mod = schema_of("[scenario]", lambda: scenario_module(kind))
+    if mod is not None:
+        sections.append((f"[scenario] (kind = \"{kind}\")", getattr(mod, "OPTIONS", None),
+                         {k: v for k, v in cfg["scenario"].items() if k != "kind"}, ("reference",)))
     if has_board or (has_board is None and "board" in cfg):
         board = cfg.get("board", {})
         estimator = board.get("estimator", BOARD_OPTIONS["estimator"].default)
