@@ -74,10 +74,13 @@ def test_advice_names_only_knobs_measured_to_help_and_never_the_files_own(tmp_pa
 
     text = (DESIGNS / "arm3_hinf_block.toml").read_text().split("\n[[variants]]")[0]
     text = text.replace('compare_with = ["arm3_hinf_pd_gravity", "arm3_hinf_continuous"]', "")
+    # the file's own estimator lines go (the design ships on the observer): the default filtered difference
+    text = "\n".join(line for line in text.splitlines() if not line.startswith(("estimator", "observer_")))
     path = tmp_path / "arm3_block.toml"
     path.write_text(text)
     st = stages.prepare(path)
     spec, _ = stages.board_of(st)
+    assert spec.estimator == "filtered_difference"
     steps = advice.neighbours(st, spec)
     assert ('[board] estimator = "observer"', {"board": {"estimator": "observer"}}) in steps
     assert all(ov.get("board", {}).get("cutoff_hz") != spec.cutoff_hz for _, ov in steps)
