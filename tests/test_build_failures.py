@@ -61,7 +61,8 @@ def test_a_diverging_loop_is_reported_as_divergence(tmp_path):
     assert np.all(np.isfinite(cause.last_state)) and "last finite state" in msg
     # the last state before the end is already far past anything the arm can do (10 rad/s limit)
     assert np.abs(cause.last_state[2:]).max() > 10.0
-    assert not (tmp_path / "build" / "fixture").exists()
+    # nothing installed: the refusal's record is all its folder holds (verify.driver.refused)
+    assert [f.name for f in (tmp_path / "build" / "fixture").iterdir()] == ["refused.md"]
 
 
 def test_a_runaway_that_stays_finite_is_divergence_too():
@@ -106,7 +107,8 @@ def test_a_runaway_internal_state_fails_the_build_and_installs_nothing(tmp_path)
     assert "stage 'per-step comparison (C step vs numpy step)'" in msg and "internal state diverged" in msg
     assert isinstance(info.value.cause, LoopDiverged) and info.value.cause.t == pytest.approx(0.008)
     assert "= inf first" in msg and "LinAlgError" not in msg
-    assert not (tmp_path / "build" / "fixture").exists()
+    # nothing installed: the refusal's record is all its folder holds (verify.driver.refused)
+    assert [f.name for f in (tmp_path / "build" / "fixture").iterdir()] == ["refused.md"]
 
 
 def _runaway_law():

@@ -118,7 +118,9 @@ def test_gains_below_kelly_bound_in_design_file(tmp_path):
     p = _with(tmp_path, "arm2_pdff.toml", "kv = [21.7, 4.0]", "kp = 10.0\nkv = 5.0")
     with pytest.raises(DesignError, match="equilibrium-uniqueness bound"):
         build(p, tmp_path / "out")
-    assert not any((tmp_path / "out").glob("*")) if (tmp_path / "out").exists() else True
+    # nothing built: the refusal's record is all there is (verify.driver.refused)
+    out = tmp_path / "out"
+    assert sorted(f.relative_to(out).as_posix() for f in out.rglob("*")) == ["arm2_pdff", "arm2_pdff/refused.md"]
 
 
 def test_failed_build_leaves_previous_build_untouched(tmp_path, arm2_build):
@@ -286,4 +288,4 @@ def test_a_missed_budget_fails_the_build_saying_by_how_much(tmp_path, monkeypatc
         build(DESIGNS / "cart_table_lmi.toml", tmp_path / "out", duration=1.0, with_plots=False)
     assert [c.name for c in exc.value.failed] == ["budget"]
     assert "MISSED: cycles_per_step" in str(exc.value) and "load_pct" in str(exc.value) and "(by " in str(exc.value)
-    assert not (tmp_path / "out" / "cart_table_lmi").exists()
+    assert [f.name for f in (tmp_path / "out" / "cart_table_lmi").iterdir()] == ["refused.md"]  # nothing installed

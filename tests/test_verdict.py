@@ -38,7 +38,8 @@ def _line(printed: str, design: Path) -> str:
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     """A design without a campaign or a board at its full length, a seed design (seed 002) at its full length,
-    and a design that is not ready to flash (seed 000's arm, `measured_loop = "report"`), each by the command
+    and a design that is not ready to flash (seed 000's H-infinity PD + gravity arm, `measured_loop = "report"`:
+    the law's own exact-state loop has less margin than the gate asks), each by the command
     line, without golden figures (so that the golden check does not apply)."""
     root = tmp_path_factory.mktemp("verdicts")
     bare = root / "bare_preview.toml"
@@ -46,7 +47,7 @@ def runs(tmp_path_factory):
     out = root / "out"
     got = {}
     for name, path, extra in (("bare", bare, []), ("seed", DESIGNS / "arm2_pdff.toml", []),
-                              ("not_ready", DESIGNS / "arm3_hinf_block.toml", ["--duration", "0.5"])):
+                              ("not_ready", DESIGNS / "arm3_hinf_pd_gravity.toml", ["--duration", "0.5"])):
         rc, printed = _main([*extra, "--no-plots", "--no-golden", "--out", str(out), str(path)])
         got[name] = {"rc": rc, "line": _line(printed, path),
                      "metrics": json.loads((out / path.stem / "metrics.json").read_text()),
