@@ -37,7 +37,14 @@ def test_classes_name_their_derivation():
     assert golden.classify("campaign.worst_rms_error", 0.1) == "float32_loop"
     assert golden.classify("design_summary.gamma_star_step1", 1.0) == "bisection"
     assert golden.classify("design_summary.lmi_relative_margins", {"a": 1.0}) == "at_least"
-    assert golden.classify("tracking.numpy.rms_error", [0.1]) == "double"
+    # figures measured along a double simulation say so (issue 29); a design's own figure is a double one,
+    # and so are a scenario's figures of the design
+    assert golden.classify("tracking.numpy.rms_error", [0.1]) == "simulated"
+    assert golden.classify("scenario.joint_range.numpy.worst_excursion_deg", -0.68) == "simulated"
+    assert golden.classify("variants_summary.rms_pp", 0.1) == "simulated"
+    assert golden.classify("design_summary.x_plus", 8.8) == "double"
+    assert golden.classify("scenario.model_bounds.sampled.k_M", 1.0) == "double"
+    assert golden.classify("scenario.gain_lambda_by_reading.exact", [1.0, 2.0]) == "double"
     assert all(c["why"] and c["floor_rel"] >= 0 for c in tolerances.GOLDEN_CLASSES.values())
 
 
@@ -66,7 +73,8 @@ def test_unchanged_figures_pass(design):
     # the float32 run's first element: 4 x 1e-5
     (("tracking", "generated_c", "rms_error"), [0.1 + 3e-5, 0.2], False),
     (("tracking", "generated_c", "rms_error"), [0.1 + 5e-5, 0.2], True),
-    # the numpy run has no spread: its floor of 1e4 double roundoffs
+    # the numpy run has no spread: its floor of 1e4 double roundoffs (a "simulated" figure's spread comes from
+    # the rounding member; without one it keeps the double floor)
     (("tracking", "numpy", "rms_error"), [0.1 + 1e-9, 0.2], True),
     (("tracking", "numpy", "rms_error"), [0.1 + 1e-14, 0.2], False),
     (("scenario", "claim"), True, True),            # a paper's claim answered differently

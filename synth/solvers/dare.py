@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg
 
+from plants import perturbation
 from synth.errors import DesignError
 from synth.solvers.stabilizability import check_detectable, check_stabilizable, psd_sqrt
 
@@ -185,6 +186,11 @@ def solve(A, B, Q, R, *, rtol: float = DEFAULT_RTOL, what: str = "DARE",
     R = np.atleast_2d(np.asarray(R, float))
     if not (np.isfinite(rtol) and rtol > 0):
         raise ValueError(f"{what}: rtol must be a positive number, got {rtol!r}")
+    # the perturbation test's rounding member: the data moved by another LAPACK kernel's backward error
+    # (plants.perturbation.Perturbation.move_normwise; the identity otherwise)
+    p = perturbation.current()
+    A, B = p.move_normwise(A, "dare", "A"), p.move_normwise(B, "dare", "B")
+    Q, R = p.move_normwise(Q, "dare", "Q", symmetric=True), p.move_normwise(R, "dare", "R", symmetric=True)
     check_stabilizable(A, B, what=f"the pair (A, B) of the {what}")
     check_detectable(A, psd_sqrt(Q), what=f"the weighted pair (Q^(1/2), A) of the {what}")
     try:

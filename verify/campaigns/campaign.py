@@ -87,6 +87,9 @@ class CampaignJob:
     linear : dict
         Linear runs: ``plant`` (robot name), ``options`` (its load options, with ``zc``), ``measure``,
         ``reference`` (n_steps, nr), ``digest`` (the host build's).
+    rounding : plants.perturbation.Perturbation or None
+        The rounding of the runs (the perturbation member ``rounding_ulps``: each period's end state
+        moved by seeded ulps), carried to the workers with the job; None: the worker's own process's.
     """
 
     design: str
@@ -103,6 +106,7 @@ class CampaignJob:
     libraries: dict
     board: dict = field(default_factory=dict)
     linear: dict = field(default_factory=dict)
+    rounding: object = None
 
 
 def draw(job: CampaignJob, index: int, nq: int, n_noise: int):
@@ -187,7 +191,7 @@ def _run_board(job, factors, noise):
 
     return compiled_loop.board_loop(_loops(job), _board(job), x0=job.x0, n_steps=job.n_steps, period=job.period,
                                     factors=factors, noise=noise, monitor=bool(job.board["monitor"]),
-                                    split=job.board["spec"].switch_at is not None)
+                                    split=job.board["spec"].switch_at is not None, rounding=job.rounding)
 
 
 def _host_controller(job: CampaignJob, digest: str):
@@ -203,7 +207,7 @@ def _run_state(job, factors, noise):
     b = job.board
     return compiled_loop.state_loop(_loops(job), _host_controller(job, b["digest"]), x0=job.x0, R=b["reference"],
                                     n_steps=job.n_steps, period=job.period, factors=factors, noise=noise,
-                                    delayed=True, monitor=bool(b["monitor"]))
+                                    delayed=True, monitor=bool(b["monitor"]), rounding=job.rounding)
 
 
 class DelayedNoisyController:
@@ -243,8 +247,10 @@ def _run_linear(job: CampaignJob, factors, noise) -> dict:
     what the step reads; with a certificate, the C monitor on what each step saw.
     """
     import plants
+    from plants.perturbation import current
 
     lin = job.linear
+    rounding = current() if job.rounding is None else job.rounding
     opts = dict(lin["options"])
     opts["zc"] = float(opts["zc"]) * float(factors[1])  # the CoM height: the cart-table's one inertial parameter
     plant = plants.load(lin["plant"], **opts)
@@ -263,7 +269,7 @@ def _run_linear(job: CampaignJob, factors, noise) -> dict:
         if monitor:
             M[k] = ctrl.inner.certificate(ctrl.reading(y), r, ctrl.z)
         U[k], S[k] = ctrl.step(y, r)
-        X[k + 1] = plant.A @ X[k] + plant.B @ U[k]
+        X[k + 1] = rounding.round_state(plant.A @ X[k] + plant.B @ U[k], k * job.period)
         if not np.all(np.isfinite(X[k + 1])):
             rc = k + 1
             break
@@ -358,7 +364,8 @@ def build_job(st, art, spec, opt: dict, *, short: bool) -> CampaignJob:
     host = Path(art.host_lib).read_bytes()
     common = dict(design=st.name, n_steps=n, period=period, x0=np.asarray(sc.x0, float).copy(),
                   desired=np.asarray(sc.desireds(t), float), output_matrix=output_matrix(sc), spreads=spreads,
-                  seed=int(opt["seed"]), stable_error=float(opt["stable_error"]))
+                  seed=int(opt["seed"]), stable_error=float(opt["stable_error"]),
+                  rounding=getattr(sc.simulator, "rounding", None))
     if spec is not None:
         sim = sc.simulator
         if not isinstance(sim, RobotSimulator):

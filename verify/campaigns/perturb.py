@@ -6,9 +6,14 @@ differs (:mod:`plants.perturbation`): Clarabel stopping earlier or later
 inside its tolerance (tolerances x100 and /100), BLAS kernels rounding the
 inputs of every reduction differently (every floating-point input of the
 design file and the robot model moved by up to
-:data:`verify.checks.tolerances.PERTURB_INPUT_ULPS` ulps), and BLAS on one thread
-or several (``OPENBLAS_NUM_THREADS``, set before NumPy loads: each member
-runs the pipeline in a process of its own).
+:data:`verify.checks.tolerances.PERTURB_INPUT_ULPS` ulps), another CPU rounding
+the run itself differently (the plant state after every simulated period
+moved by up to :data:`verify.checks.tolerances.PERTURB_ROUNDING_ULPS` ulps, in
+the Python and the compiled loops alike: a 50,000-period run is not one
+double evaluation), and BLAS on one thread or several
+(``OPENBLAS_NUM_THREADS``, set before NumPy loads: each member runs the
+pipeline in a process of its own). No member changes this machine's BLAS
+kernels: the rounding member plays them.
 
 ``python -m verify.campaigns.perturb designs/*.toml`` builds every design under every
 member with the golden checks on: every gate and every golden figure must
@@ -42,6 +47,9 @@ PERTURBATIONS = {
                           {ENV: Perturbation(solver_tol_scale=0.01).as_env()}),
     "inputs_ulps": (f"every input moved by up to {tolerances.PERTURB_INPUT_ULPS} ulps",
                     {ENV: Perturbation(input_ulps=tolerances.PERTURB_INPUT_ULPS, seed=1).as_env()}),
+    "rounding_ulps": (f"the plant state after every simulated period moved by up to "
+                      f"{tolerances.PERTURB_ROUNDING_ULPS} ulps (another CPU's rounding along the run)",
+                      {ENV: Perturbation(rounding_ulps=tolerances.PERTURB_ROUNDING_ULPS, seed=1).as_env()}),
     "blas_1_thread": ("BLAS on one thread", {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}),
     "blas_4_threads": ("BLAS on four threads", {"OPENBLAS_NUM_THREADS": "4", "OMP_NUM_THREADS": "4"}),
 }

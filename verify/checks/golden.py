@@ -14,8 +14,9 @@ floor (ulps of a double or float32 computation, the solver's accuracy) and
 :data:`verify.checks.tolerances.SPREAD_FACTOR` times ``spread``, the largest
 deviation of the figure measured when the design was built under the
 perturbations that stand for another machine (:mod:`verify.campaigns.perturb`:
-solver tolerances x100 and /100, every input moved by a few ulps, BLAS on
-one thread and on several). A figure that those perturbations move by more
+solver tolerances x100 and /100, every input moved by a few ulps, the
+rounding along the run and of the Riccati solves moved by a few ulps, BLAS
+on one thread and on several). A figure that those perturbations move by more
 than :data:`verify.checks.tolerances.UNDETERMINED_REL` is not determined by the
 mathematics (one feasible point among many) and is not pinned; an
 ``"at_least"`` figure (a certified margin) is pinned from below instead.
@@ -64,6 +65,16 @@ def lookup(metrics: dict, dotted: str):
     return v
 
 
+#: figures measured along a double-precision simulation (the numpy step's runs, a compared design's, the
+#: variants'): thousands of steps whose roundings another machine makes differently, not one double
+#: evaluation; their class "simulated" takes its tolerance from the perturbation members' spread, the
+#: rounding member's (verify.campaigns.perturb "rounding_ulps") first among them (issue 29)
+SIMULATED_PREFIXES = ("tracking.", "scenario.", "variants_summary.")
+#: the figures under those prefixes that a scenario computes from the design, not along a run
+#: (seed 000's gains by reading of the garbled text, seed 002's model bounds): "double"
+DESIGN_FIGURE_PREFIXES = ("scenario.gain_lambda_by_reading", "scenario.model_bounds")
+
+
 def classify(dotted: str, value) -> str:
     """The class of a figure (its tolerance's derivation, :data:`verify.checks.tolerances.GOLDEN_CLASSES`)."""
     leaf = dotted.rsplit(".", 1)[-1]
@@ -78,6 +89,8 @@ def classify(dotted: str, value) -> str:
         return "float32_loop"
     if dotted.startswith("design_summary.") and ("gamma_star" in leaf or "gamma_max" in leaf):
         return "bisection"
+    if dotted.startswith(SIMULATED_PREFIXES) and not dotted.startswith(DESIGN_FIGURE_PREFIXES):
+        return "simulated"
     return "double"
 
 

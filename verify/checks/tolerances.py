@@ -83,19 +83,30 @@ EPS_F64_UNIT = float(np.finfo(np.float64).eps) / 2.0
 #: figure may move by max(floor_rel * |value| + GOLDEN_ABS, SPREAD_FACTOR * spread), where spread is
 #: its largest deviation measured under the perturbations that stand for another machine
 #: (verify.campaigns.perturb: Clarabel's tolerances x100 and /100, every input moved by up to
-#: PERTURB_INPUT_ULPS ulps, BLAS on 1 and on several threads). The floors:
+#: PERTURB_INPUT_ULPS ulps, the rounding along every run and of the Riccati solves moved by up to
+#: PERTURB_ROUNDING_ULPS, BLAS on 1 and on several threads). The floors:
 GOLDEN_CLASSES = {
     # bools, strings (a paper's claim answered, a reading chosen): equal or it drifted
     "exact": {"floor_rel": 0.0, "why": "a claim or a choice: equal, or it changed"},
     # integers (samples, runs, failures): only as far as the perturbations moved them
     "count": {"floor_rel": 0.0, "why": "an integer: moves only as far as the perturbations moved it"},
-    # a double computation of the design or a numpy closed loop: 1e4 unit roundoffs (2e-12) covers the
-    # ~1e3-1e4 roundings of a Riccati or pencil solve with a condition ~1, which the spread then
-    # extends where a solver or a loop amplifies the last bits
+    # a double computation of the design: 1e4 unit roundoffs (2e-12) covers the ~1e3-1e4 roundings of a
+    # Riccati or pencil solve with a condition ~1, which the spread then extends where a solver amplifies
+    # the last bits
     "double": {"floor_rel": 1e4 * EPS_F64_UNIT,
-               "why": "double computation: 1e4 unit roundoffs, or the measured spread where a solver or a "
-                      "closed loop amplifies the last bits (Clarabel x100 / 100 measures the solver's "
-                      "accuracy times the problem's conditioning)"},
+               "why": "double computation of the design: 1e4 unit roundoffs, or the measured spread where a "
+                      "solver amplifies the last bits (Clarabel x100 / 100 measures the solver's accuracy "
+                      "times the problem's conditioning)"},
+    # a figure measured along a double-precision simulation (a numpy or CasADi closed loop, a compared
+    # design's or a variant's run): not one double evaluation but 1e3-1e5 steps, each rounded, and fed by
+    # a reference and gains that solves computed; another machine rounds every one of them differently
+    # (issue 29: biped6_blf's worst excursion moved 6.7x past a "double" floor on another CPU). The floor
+    # is the double one; the tolerance is set by the spread, which the rounding member measures (every
+    # step's state and the Riccati solves moved by PERTURB_ROUNDING_ULPS)
+    "simulated": {"floor_rel": 1e4 * EPS_F64_UNIT,
+                  "why": "double simulation: the measured spread under the perturbations, the rounding member's "
+                         "(each simulated step's state and each Riccati solve moved by a few ulps) first, "
+                         "or 1e4 unit roundoffs"},
     # the end of a bisection (gamma*, gamma_max): decided by solver or pencil answers within its bracket;
     # the relative bracket width is GAMMA_RTOL = 1e-6 (game Riccati) or 1e-3 (BLF), but a decision flips
     # only where a test point lies within the solver's accuracy of the edge, so the floor is 1e4 ulps
@@ -113,7 +124,7 @@ GOLDEN_CLASSES = {
     "at_least": {"floor_rel": 0.0, "why": "a certified margin: at least a stated fraction of its measured value"},
 }
 
-#: the tolerance is this many times the measured spread: the ensemble has 5 members (verify.campaigns.perturb)
+#: the tolerance is this many times the measured spread: the ensemble has 6 members (verify.campaigns.perturb)
 #: and a machine outside it may land beyond the largest; the solver perturbation is 100x its stated
 #: accuracy, so for a solver output that responds linearly this already over-covers by 100, and 4
 #: covers a response that is up to 4x larger than the ensemble showed for the ulp and BLAS members
@@ -132,6 +143,15 @@ GOLDEN_ABS = 1e-12
 #: the perturbation test moves every floating-point input by up to this many ulps (verify.campaigns.perturb):
 #: another machine's BLAS kernels differ from ours in the last one or two bits of each reduction
 PERTURB_INPUT_ULPS = 4
+
+#: the rounding member of the perturbation test (verify.campaigns.perturb, plants.perturbation
+#: rounding_ulps) moves every entry of the plant state after each simulated period by a seeded count
+#: of ulps in [-PERTURB_ROUNDING_ULPS, PERTURB_ROUNDING_ULPS] (uniform: 2.6 ulps RMS). What it stands for:
+#: another CPU rounds a period's arithmetic differently (libm's sin/cos picked by CPU, BLAS kernels,
+#: the order of a sum), by about half an ulp per rounding of the state's update x + h (...) at each RK4
+#: substep; over the 10-100 substeps of a period those add up as a random walk to 0.3 sqrt(10..100)
+#: = 0.9-2.9 ulps RMS. Ours: 4, so that the member's RMS covers the 100-substep periods of seed 003
+PERTURB_ROUNDING_ULPS = 4
 
 #: double-precision computations against a closed form of the same quantity
 #: (a handful of roundings of O(1) numbers): 1e-12 absolute or relative to

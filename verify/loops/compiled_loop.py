@@ -30,7 +30,8 @@ import numpy as np
 
 from codegen.host import HostController
 from . import divergence
-from .plant_sim import RobotSimulator, compile_c, plant_c_source
+from plants import perturbation
+from .plant_sim import RobotSimulator, compile_c, plant_c_source, rounding_arguments
 
 #: the loops in C, appended to the CasADi-generated integrator with its helpers
 #: (:data:`verify.loops.plant_sim.PLANT_C`); each returns 0, k + 1 when x(k + 1) is not finite, or
@@ -68,11 +69,14 @@ static void cl_record_z(double *Z, long row, long nz, const void *state)
 
 long cl_run(cl_step_t step, void *state, long n_steps, long nx, long nu, long nr, long nz,
             double period, const double *x0, const double *F, const double *R, const double *noise,
-            long delayed, cl_certificate_t certificate, double *X, double *U, unsigned *S, double *Z, double *M)
+            long delayed, cl_certificate_t certificate, double *X, double *U, unsigned *S, double *Z, double *M,
+            long rounding_ulps, unsigned long long rounding_seed)
 {
     plant_work_t p;
     long k, i, rc = 0;
     int ok = plant_work_open(&p);
+    p.rounding_ulps = rounding_ulps;
+    p.rounding_seed = (uint64_t)rounding_seed;
     float *xf = calloc((size_t)nx + 1, sizeof *xf), *rf = calloc((size_t)nr + 1, sizeof *rf);
     float *uf = calloc((size_t)nu + 1, sizeof *uf), *zf = calloc((size_t)nz + 1, sizeof *zf);
     double *ud = calloc((size_t)nu + 1, sizeof *ud);
@@ -109,11 +113,13 @@ long cl_run_board(cl_fw_step_t fw_step, cl_estimate_t estimate, void *board, lon
                   const double *qmin, const double *rpc, const double *kact, double load, double full_scale,
                   unsigned drivers_off, long split, const double *noise, cl_reference_t reference,
                   cl_certificate_t certificate, double *X, double *U, unsigned *S, double *Z, uint16_t *C,
-                  double *XB, double *TAU, double *M)
+                  double *XB, double *TAU, double *M, long rounding_ulps, unsigned long long rounding_seed)
 {
     plant_work_t p;
     long k, i, rc = 0;
     int ok = plant_work_open(&p);
+    p.rounding_ulps = rounding_ulps;
+    p.rounding_seed = (uint64_t)rounding_seed;
     float *duty = calloc((size_t)nq + 1, sizeof *duty), *xb = calloc((size_t)nx + 1, sizeof *xb);
     float *zb = calloc((size_t)nz + 1, sizeof *zb), *rb = calloc((size_t)nr + 1, sizeof *rb);
     uint8_t *dir = calloc((size_t)nq + 1, sizeof *dir);
@@ -205,13 +211,14 @@ def bind(lib):
     """Declare the loops' C signatures on a loaded library (also a copy loaded by a campaign worker)."""
     L, P = ctypes.c_long, ctypes.c_void_p
     lib.cl_run.restype = lib.cl_run_board.restype = L
+    Q = ctypes.c_ulonglong
     lib.cl_run.argtypes = [P, P, L, L, L, L, L, ctypes.c_double,
-                           _D, _D, _D, _D, L, P, _D, _D, ctypes.POINTER(ctypes.c_uint), _D, _D]
+                           _D, _D, _D, _D, L, P, _D, _D, ctypes.POINTER(ctypes.c_uint), _D, _D, L, Q]
     lib.cl_run_board.argtypes = [P, P, P, L, L, L, L, L, ctypes.c_double,
                                  _D, _D, _D, _D, _D, _D, ctypes.c_double, ctypes.c_double, ctypes.c_uint, L,
                                  _D, P, P,
                                  _D, _D, ctypes.POINTER(ctypes.c_uint), _D, ctypes.POINTER(ctypes.c_uint16), _D, _D,
-                                 _D]
+                                 _D, L, Q]
     return lib
 
 
@@ -233,7 +240,7 @@ class _Pointers:
 
 
 def board_loop(lib, board, *, x0, n_steps: int, period: float, factors=None, noise=None,
-               monitor: bool = False, split: bool = False) -> dict:
+               monitor: bool = False, split: bool = False, rounding=None) -> dict:
     """The measured loop of ``board`` (a :class:`codegen.board.HostBoard`) in C, from arrays only.
 
     Parameters
@@ -254,6 +261,9 @@ def board_loop(lib, board, *, x0, n_steps: int, period: float, factors=None, noi
         library's integrator takes ``[u_before, u_after]`` (a ``RobotSimulator(switch_at=...)``), the
         torque on the pins until the write and the new one after it. Otherwise the torque computed at
         k is applied over period k + 1.
+    rounding : plants.perturbation.Perturbation or None
+        The rounding member's moves of each period's end state (``rounding_ulps``; None: the
+        process's, :func:`plants.perturbation.current`).
 
     Returns
     -------
@@ -286,12 +296,18 @@ def board_loop(lib, board, *, x0, n_steps: int, period: float, factors=None, noi
                           ptr(noise, (n, nq)), reference, certificate,
                           X.ctypes.data_as(_D), U.ctypes.data_as(_D), S.ctypes.data_as(ctypes.POINTER(ctypes.c_uint)),
                           Z.ctypes.data_as(_D), C.ctypes.data_as(ctypes.POINTER(ctypes.c_uint16)),
-                          XB.ctypes.data_as(_D), TAU.ctypes.data_as(_D), M.ctypes.data_as(_D))
+                          XB.ctypes.data_as(_D), TAU.ctypes.data_as(_D), M.ctypes.data_as(_D),
+                          *_rounding(rounding))
     out = {"rc": int(rc), "x": X, "u": U, "status": S.astype(int), "z": Z, "counts": C, "x_board": XB,
            "tau_cmd": TAU}
     if monitor:
         out["margin"] = M[:n]
     return out
+
+
+def _rounding(rounding) -> tuple[int, int]:
+    """The C loops' last two arguments: the rounding member's ulps and seed (None: the process's)."""
+    return rounding_arguments(perturbation.current() if rounding is None else rounding)
 
 
 def _run_board(scenario, controller, n: int) -> dict:
@@ -300,7 +316,7 @@ def _run_board(scenario, controller, n: int) -> dict:
     noise = None if controller.noise is None else controller.noise[:n]
     run = board_loop(_library(sim), controller.board, x0=scenario.x0, n_steps=n, period=sim.period,
                      factors=sim.link_factors if sim.scaled_links else None, noise=noise,
-                     split=controller.switch_at is not None)
+                     split=controller.switch_at is not None, rounding=sim.rounding)
     raise_for(run["rc"], sim.period, run["x"], divergence.state_names(sim, run["x"].shape[1]))
     # the controller's own record, as its Python step keeps it
     controller.k = n
@@ -327,7 +343,7 @@ def raise_for(rc: int, period: float, X=None, names=None) -> None:
 
 
 def state_loop(lib, controller, *, x0, R, n_steps: int, period: float, factors=None, noise=None,
-               delayed: bool = False, monitor: bool = False) -> dict:
+               delayed: bool = False, monitor: bool = False, rounding=None) -> dict:
     """The generated step on the plant state (a :class:`codegen.host.HostController`) in C, from arrays only.
 
     Parameters
@@ -346,6 +362,8 @@ def state_loop(lib, controller, *, x0, R, n_steps: int, period: float, factors=N
         torque over the first period), instead of over period k.
     monitor : bool
         Also evaluate ``<p>_certificate`` on what each step read.
+    rounding : plants.perturbation.Perturbation or None
+        As :func:`board_loop`'s.
 
     Returns
     -------
@@ -374,7 +392,7 @@ def state_loop(lib, controller, *, x0, R, n_steps: int, period: float, factors=N
                     ptr(factors, (3 * (nx // 2),)), R.ctypes.data_as(_D),
                     ptr(noise, (n, nx)), int(bool(delayed)), certificate, X.ctypes.data_as(_D),
                     U.ctypes.data_as(_D), S.ctypes.data_as(ctypes.POINTER(ctypes.c_uint)), Z.ctypes.data_as(_D),
-                    M.ctypes.data_as(_D))
+                    M.ctypes.data_as(_D), *_rounding(rounding))
     out = {"rc": int(rc), "x": X, "u": U, "status": S.astype(int), "z": Z}
     if monitor:
         out["margin"] = M[:n]
@@ -403,7 +421,7 @@ def run(scenario, controller, n_steps: int) -> dict:
     if R.shape != (n, controller.nr):
         raise ValueError(f"the reference gives {R.shape[1]} values a sample, the controller takes {controller.nr}")
     run = state_loop(_library(sim), controller, x0=scenario.x0, R=R, n_steps=n, period=sim.period,
-                     factors=sim.link_factors if sim.scaled_links else None)
+                     factors=sim.link_factors if sim.scaled_links else None, rounding=sim.rounding)
     raise_for(run["rc"], sim.period, run["x"], divergence.state_names(sim, run["x"].shape[1]))
     X = run["x"]
     return {"x": X, "y": X[:n].copy(), "r": R, "u": run["u"], "status": run["status"], "z": run["z"]}

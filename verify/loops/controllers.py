@@ -21,6 +21,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from plants import perturbation
+
+#: the streams of the rounding member (:meth:`plants.perturbation.Perturbation.round_state`) that move a
+#: double step's output and internal state (stream 0 is the plant state, moved by the simulators)
+ROUNDING_STREAM_U = 1
+ROUNDING_STREAM_Z = 2
+
 # the wrapper's status flags, one definition (the generated C's)
 from codegen.board import STATUS_DRIVERS_OFF
 from codegen.host import STATUS_FAULT, STATUS_NONFINITE_INPUT, STATUS_OK, STATUS_SATURATED
@@ -33,19 +40,32 @@ class _PythonController:
     generated wrapper's, written with the fewest numpy calls (a method
     ``.all()`` instead of ``np.all``, the clip as ``minimum(maximum(.))``,
     which is what ``np.clip`` computes on the finite values it gets here).
+
+    A double-precision step computes its products and factorizations with
+    BLAS and LAPACK, whose kernels (picked by CPU) round them differently
+    on another machine; under the perturbation member ``rounding_ulps``
+    (:mod:`plants.perturbation`, ``rounding``: None takes the process's)
+    u_raw and z_next of every step are moved by its seeded ulps (streams
+    :data:`ROUNDING_STREAM_U` and :data:`ROUNDING_STREAM_Z` of the step's
+    time k T), as such a machine would give them.
     """
 
-    def __init__(self, law, fn):
+    def __init__(self, law, fn, *, rounding=None):
         self.law = law
         self._fn = fn
         self._u_min = np.asarray(law.u_min, dtype=float)
         self._u_max = np.asarray(law.u_max, dtype=float)
+        self.rounding = perturbation.current() if rounding is None else rounding
+        self._moved = self.rounding.rounding_ulps > 0
         self.reset()
 
     def reset(self):
         self.z = np.array(self.law.z0, dtype=float)
+        self.k = 0
 
     def step(self, x, r):
+        t = self.k * float(self.law.period)  # this step's time, for the rounding member's moves
+        self.k += 1
         x = np.asarray(x, dtype=float)
         r = np.asarray(r, dtype=float)
         if not (np.isfinite(x).all() and np.isfinite(r).all()):
@@ -53,6 +73,9 @@ class _PythonController:
         u_raw, z_next = self._fn(x, r, self.z)
         u_raw = np.asarray(u_raw, dtype=float).reshape(-1)
         z_next = np.asarray(z_next, dtype=float).reshape(-1)
+        if self._moved:  # another machine's rounding of this step (class docstring)
+            u_raw = self.rounding.round_state(u_raw, t, ROUNDING_STREAM_U)
+            z_next = self.rounding.round_state(z_next, t, ROUNDING_STREAM_Z)
         if not (np.isfinite(u_raw).all() and np.isfinite(z_next).all()):
             return self.law.u_safe.copy(), STATUS_FAULT
         u = np.minimum(np.maximum(u_raw, self._u_min), self._u_max)  # law.saturate, u_raw finite
@@ -63,15 +86,15 @@ class _PythonController:
 class NumpyController(_PythonController):
     """The law's independent numpy implementation (``law.numpy_step``)."""
 
-    def __init__(self, law):
-        super().__init__(law, law.numpy_step)
+    def __init__(self, law, *, rounding=None):
+        super().__init__(law, law.numpy_step, rounding=rounding)
 
 
 class CasadiController(_PythonController):
     """The law's CasADi step evaluated in double precision."""
 
-    def __init__(self, law):
-        super().__init__(law, law.evaluate)
+    def __init__(self, law, *, rounding=None):
+        super().__init__(law, law.evaluate, rounding=rounding)
 
 
 class FirmwareController:

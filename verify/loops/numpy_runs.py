@@ -49,7 +49,8 @@ def numpy_run_key(scenario, law, law_file_text: str) -> str | None:
     Made of the code and libraries (:func:`_code_digest`), the design file
     the law was built from (``law_file_text``) and its CasADi step (the
     design's numbers), the law's limits and z0, and the experiment's plant
-    integrator (its CasADi function: plant, disturbance, substeps), period,
+    integrator (its CasADi function: plant, disturbance, substeps, and the
+    rounding its periods end with, ``RobotSimulator.rounding``), period,
     x0, length and every r(k). Runs against a
     :class:`verify.loops.plant_sim.RobotSimulator` only (the long ones).
     """
@@ -61,7 +62,8 @@ def numpy_run_key(scenario, law, law_file_text: str) -> str | None:
     N = scenario.n_steps()
     h = hashlib.sha256(_code_digest())
     for text in (law_file_text, law.name, law.step.serialize(), sim.period_function.serialize(),
-                 repr((float(sim.period), int(sim.substeps), bool(sim.scaled_links), int(N)))):
+                 repr((float(sim.period), int(sim.substeps), bool(sim.scaled_links), int(N))),
+                 sim.rounding.as_env()):
         h.update(text.encode() + b"\0")
     for a in (sim.link_factors, scenario.x0, law.z0, law.u_min, law.u_max, law.u_safe,
               scenario.references(np.arange(N) * sim.period)):

@@ -19,6 +19,8 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from plants import perturbation
+
 
 #: environment variable naming the folder of compiled integrators (``synth-build --cache-dir`` sets it)
 CACHE_ENV = "SYNTH_CACHE_DIR"
@@ -85,16 +87,23 @@ def compile_c(fun: ca.Function, cache_dir: Path, *, extra_source: str = "", tag:
 
 #: C helpers around the CasADi-generated integrator ``{fn}``, in every library built from it: its work
 #: arrays, and one period from x with u held (f: the scaled plant's link factors, or NULL), returning 0,
-#: -1 when the integrator failed, 1 when x_next is not finite
+#: -1 when the integrator failed, 1 when x_next is not finite. With ``rounding_ulps`` > 0 (the
+#: perturbation member that plays another CPU's rounding, :mod:`plants.perturbation`) x_next is moved
+#: after the period by ``Perturbation.round_state``'s seeded ulps, computed here the same way (the
+#: splitmix64 hash of the seed, the bits of t and the entry; one ``nextafter`` per ulp).
 PLANT_C = r"""
 #include <math.h>
+#include <stdint.h>
 #include <stdlib.h>
+#include <string.h>
 
 typedef struct {
     const casadi_real **arg;
     casadi_real **res;
     casadi_int *iw;
     casadi_real *w;
+    long rounding_ulps;
+    uint64_t rounding_seed;
 } plant_work_t;
 
 static int plant_work_open(plant_work_t *p)
@@ -105,6 +114,8 @@ static int plant_work_open(plant_work_t *p)
     p->res = calloc((size_t)sz_res + 1, sizeof *p->res);
     p->iw = calloc((size_t)sz_iw + 1, sizeof *p->iw);
     p->w = calloc((size_t)sz_w + 1, sizeof *p->w);
+    p->rounding_ulps = 0;
+    p->rounding_seed = 0;
     return p->arg && p->res && p->iw && p->w;
 }
 
@@ -113,12 +124,38 @@ static void plant_work_close(plant_work_t *p)
     free(p->arg); free(p->res); free(p->iw); free(p->w);
 }
 
+/* splitmix64's finalizer: plants.perturbation._splitmix64 */
+static uint64_t plant_mix(uint64_t z)
+{
+    z += 0x9E3779B97F4A7C15ULL;
+    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ULL;
+    z = (z ^ (z >> 27)) * 0x94D049BB133111EBULL;
+    return z ^ (z >> 31);
+}
+
+/* Perturbation.round_state: each finite, non-zero entry moved by its seeded count of ulps */
+static void plant_round_state(const plant_work_t *p, double t, double *x, long nx)
+{
+    uint64_t bits, key, span;
+    long i, j, k;
+    if (p->rounding_ulps <= 0) return;
+    memcpy(&bits, &t, sizeof bits);
+    key = plant_mix(plant_mix(p->rounding_seed) ^ plant_mix(bits));
+    span = 2u * (uint64_t)p->rounding_ulps + 1u;
+    for (i = 0; i < nx; ++i) {
+        k = (long)(plant_mix(key + (uint64_t)i) % span) - p->rounding_ulps;
+        if (x[i] == 0.0 || !isfinite(x[i])) continue;
+        for (j = 0; j < labs(k); ++j) x[i] = nextafter(x[i], k > 0 ? INFINITY : -INFINITY);
+    }
+}
+
 static int plant_work_period(plant_work_t *p, const double *x, const double *u, double t, const double *f,
                              double *x_next, long nx)
 {
     long i;
     p->arg[0] = x; p->arg[1] = u; p->arg[2] = &t; p->arg[3] = f; p->res[0] = x_next;
     if ({fn}(p->arg, p->res, p->iw, p->w, 0)) return -1;
+    plant_round_state(p, t, x_next, nx);
     for (i = 0; i < nx; ++i)
         if (!isfinite(x_next[i])) return 1;
     return 0;
@@ -134,7 +171,8 @@ def plant_c_source(fun: ca.Function, extra: str) -> str:
 #: a plain C entry point to the integrator: called through ctypes it costs a few microseconds, where a
 #: CasADi external call with its DM conversions costs tens; 0, or -1 when the integrator failed
 _PERIOD_ENTRY = r"""
-int plant_period(const double *x, const double *u, double t, const double *f, double *x_next, long nx)
+int plant_period(const double *x, const double *u, double t, const double *f, double *x_next, long nx,
+                 long rounding_ulps, unsigned long long rounding_seed)
 {
     static plant_work_t work;
     static int opened = 0;
@@ -142,31 +180,44 @@ int plant_period(const double *x, const double *u, double t, const double *f, do
         if (!plant_work_open(&work)) return -1;
         opened = 1;
     }
+    work.rounding_ulps = rounding_ulps;
+    work.rounding_seed = (uint64_t)rounding_seed;
     return plant_work_period(&work, x, u, t, f, x_next, nx) < 0 ? -1 : 0;
 }
 """
 
 
-def _compiled_period(fun: ca.Function, cache_dir: Path, nx: int):
-    """``(x, u, t) -> x_next`` through the gcc build of ``fun`` (a plain C entry point, ctypes)."""
+def _compiled_period(fun: ca.Function, cache_dir: Path, nx: int, rounding):
+    """``(x, u, t) -> x_next`` through the gcc build of ``fun`` (a plain C entry point, ctypes).
+
+    ``rounding`` (a :class:`plants.perturbation.Perturbation`) moves x_next by its
+    ``rounding_ulps`` in C, as :meth:`~plants.perturbation.Perturbation.round_state` does.
+    """
     import ctypes
 
     lib = ctypes.CDLL(str(compile_c(fun, cache_dir, extra_source=plant_c_source(fun, _PERIOD_ENTRY), tag="step")))
     vp = ctypes.c_void_p  # plain addresses: a data_as cast per argument costs more than the call
     call = lib.plant_period
     call.restype = ctypes.c_int
-    call.argtypes = [vp, vp, ctypes.c_double, vp, vp, ctypes.c_long]
+    call.argtypes = [vp, vp, ctypes.c_double, vp, vp, ctypes.c_long, ctypes.c_long, ctypes.c_ulonglong]
+    ulps, seed = rounding_arguments(rounding)
 
     def step(x, u, t, f=None):
         x = np.ascontiguousarray(x, dtype=float)
         u = np.ascontiguousarray(u, dtype=float)
         f = None if f is None else np.ascontiguousarray(f, dtype=float)
         out = np.empty(nx)
-        if call(x.ctypes.data, u.ctypes.data, float(t), None if f is None else f.ctypes.data, out.ctypes.data, nx):
+        if call(x.ctypes.data, u.ctypes.data, float(t), None if f is None else f.ctypes.data, out.ctypes.data, nx,
+                ulps, seed):
             raise RuntimeError(f"the compiled plant integrator {fun.name()} failed at t = {t}")
         return out
 
     return step
+
+
+def rounding_arguments(rounding) -> tuple[int, int]:
+    """``(rounding_ulps, seed as an unsigned 64-bit integer)`` of a perturbation, for the C loops."""
+    return int(rounding.rounding_ulps), int(rounding.seed) & ((1 << 64) - 1)
 
 
 class RobotSimulator:
@@ -196,11 +247,17 @@ class RobotSimulator:
         exactly there: ``ceil(substeps * switch_at / period)`` RK4 steps
         before the switch and ``substeps`` after, none longer than
         ``period / substeps``.
+    rounding : plants.perturbation.Perturbation or None
+        The machine this run stands for: with ``rounding_ulps`` > 0 every
+        period's end state is moved by its seeded ulps
+        (:meth:`plants.perturbation.Perturbation.round_state`), here and in
+        the compiled loops; None: the process's (:func:`plants.perturbation.current`,
+        the identity unless a perturbation build set it).
     """
 
     def __init__(self, plant, *, period: float, substeps: int = 10, disturbance=None,
                  compiled: bool = False, cache_dir: str | Path | None = None, scaled_links: bool = False,
-                 switch_at: float | None = None):
+                 switch_at: float | None = None, rounding=None):
         if substeps < 1 or int(substeps) != substeps:
             raise ValueError(f"substeps must be a positive integer, got {substeps!r}")
         if not (period > 0):
@@ -208,6 +265,8 @@ class RobotSimulator:
         if switch_at is not None and not (0.0 < switch_at <= period):
             raise ValueError(f"switch_at must be in the period (0, {period}], got {switch_at!r}")
         self.switch_at = None if switch_at is None else float(switch_at)
+        #: the rounding of the run this simulator stands for (class docstring)
+        self.rounding = perturbation.current() if rounding is None else rounding
         self.plant = plant
         self.period = float(period)
         self.substeps = int(substeps)
@@ -269,7 +328,8 @@ class RobotSimulator:
         #: where compiled integrators are kept
         self.cache_dir = Path(cache_dir) if cache_dir is not None else default_cache_dir()
         self._period_fun = period_fun
-        self._compiled_step = _compiled_period(period_fun, self.cache_dir, 2 * n) if compiled else None
+        self._compiled_step = (_compiled_period(period_fun, self.cache_dir, 2 * n, self.rounding)
+                               if compiled else None)
         tt = ca.SX.sym("t")
         self._disturbance_fun = (None if disturbance is None else
                                  ca.Function("disturbance", [tt], [ca.vec(disturbance(tt))]))
@@ -283,7 +343,8 @@ class RobotSimulator:
         return RobotSimulator(self.plant, period=self.period, substeps=self.substeps,
                               disturbance=self._disturbance if disturbance else None,
                               compiled=self._compiled if compiled is None else compiled,
-                              cache_dir=self.cache_dir, scaled_links=True, switch_at=self.switch_at)
+                              cache_dir=self.cache_dir, scaled_links=True, switch_at=self.switch_at,
+                              rounding=self.rounding)
 
     def with_switch_at(self, switch_at: float | None) -> "RobotSimulator":
         """This simulator with the input switched ``switch_at`` after each sample (None: held the whole period)."""
@@ -291,7 +352,7 @@ class RobotSimulator:
             return self
         other = RobotSimulator(self.plant, period=self.period, substeps=self.substeps, disturbance=self._disturbance,
                                compiled=self._compiled, cache_dir=self.cache_dir, scaled_links=self.scaled_links,
-                               switch_at=switch_at)
+                               switch_at=switch_at, rounding=self.rounding)
         other._link_factors = self._link_factors.copy()  # the same drawn plant
         return other
 
@@ -313,11 +374,13 @@ class RobotSimulator:
 
     def step(self, x, u, t):
         """State after one controller period from ``x`` with ``u`` held."""
-        if self._compiled_step is not None:
+        if self._compiled_step is not None:  # moved by the rounding member in C
             return self._compiled_step(x, u, t, self._link_factors if self.scaled_links else None)
         if self.scaled_links:
-            return np.array(self._period_fun(x, u, t, self._link_factors), dtype=float).reshape(-1)
-        return np.array(self._period_fun(x, u, t), dtype=float).reshape(-1)
+            x_next = np.array(self._period_fun(x, u, t, self._link_factors), dtype=float).reshape(-1)
+        else:
+            x_next = np.array(self._period_fun(x, u, t), dtype=float).reshape(-1)
+        return self.rounding.round_state(x_next, t)
 
     def measure(self, x):
         """What the controller sees: the full state [q, v]."""
@@ -343,17 +406,21 @@ class LinearSimulator:
     plant : plants.LinearPlant
     measure : str
         ``"state"`` (the controller sees x) or ``"output"`` (it sees y = C x).
+    rounding : plants.perturbation.Perturbation or None
+        As :class:`RobotSimulator`'s: each step's state moved by its seeded ulps (None: the process's).
     """
 
-    def __init__(self, plant, *, measure: str = "state"):
+    def __init__(self, plant, *, measure: str = "state", rounding=None):
         if measure not in ("state", "output"):
             raise ValueError(f"measure must be 'state' or 'output', got {measure!r}")
         self.plant = plant
         self.period = plant.dt
         self._measure = measure
+        self.rounding = perturbation.current() if rounding is None else rounding
 
     def step(self, x, u, t):
-        return self.plant.A @ np.asarray(x, float) + self.plant.B @ np.atleast_1d(np.asarray(u, float))
+        x_next = self.plant.A @ np.asarray(x, float) + self.plant.B @ np.atleast_1d(np.asarray(u, float))
+        return self.rounding.round_state(x_next, t)
 
     def measure(self, x):
         x = np.asarray(x, float)
