@@ -27,8 +27,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from plants import perturbation
-
 #: marks an option without a default (the caller must give it)
 REQUIRED = object()
 
@@ -219,7 +217,7 @@ class Schema:
                 raise OptionError(f"{self.owner}: option {o.name!r} is required ({o.range_text()}, "
                                   f"{o.unit}) - {o.doc}", o.name)
             else:
-                out[o.name] = o.default if o.default is None else _moved_default(self.owner, o)
+                out[o.name] = o.default if o.default is None else o.check(o.default)
         return out
 
     def markdown(self) -> str:
@@ -229,33 +227,6 @@ class Schema:
             d = "required" if o.required else ("-" if o.default is None else _fmt_default(o.default))
             rows.append(f"| `{o.name}` | {d} | {o.unit} | {o.range_text()} | {o.doc} |")
         return "\n".join(rows)
-
-
-def _moved_default(owner: str, o: Option):
-    """``o``'s default, checked; under the perturbation test's ``input_ulps`` moved as a design file's number.
-
-    A default is as much an input of the design as a number written in the
-    design file (which :func:`verify.driver.design_file.load` moves): the
-    walking gait's preview weights, for one, reach the joint references
-    through an ill-conditioned Riccati equation (issue 29). As there, only
-    the floats of the default as declared move (an integer such as a count
-    stays); the identity unless the perturbation is active
-    (:mod:`plants.perturbation`). A default that its own bound stops from
-    moving (one on an inclusive bound) stays.
-    """
-    p = perturbation.current()
-    if p.input_ulps == 0:
-        return o.check(o.default)
-    raw = o.default
-    if isinstance(raw, np.ndarray):
-        raw = raw.tolist()
-    elif isinstance(raw, tuple):
-        raw = list(raw)
-    moved = p.move_tree(raw, "default", owner, o.name)
-    try:
-        return o.check(moved)
-    except OptionError:
-        return o.check(o.default)
 
 
 def _fmt_default(v) -> str:

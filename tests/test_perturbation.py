@@ -164,23 +164,6 @@ def test_the_riccati_data_is_moved_by_its_backward_error(monkeypatch):
                           current().move_normwise(Q, "dare", "Q", symmetric=True).T)
 
 
-def test_the_inputs_member_moves_the_defaults_as_numbers_of_the_design_file(monkeypatch):
-    from synth.options import Option, Schema
-
-    schema = Schema("test", Option("a", 0.1, "-", "a float", low=0.0),
-                    Option("n", 3, "-", "an integer", kind="int", low=0),
-                    Option("v", [0.5, 2], "-", "a vector", kind="vector"),
-                    Option("edge", 1.0, "-", "a float on its inclusive bound", low=0.0, high=1.0))
-    nominal = schema.validate({})
-    monkeypatch.setenv(ENV, Perturbation(input_ulps=tolerances.PERTURB_INPUT_ULPS, seed=1).as_env())
-    moved = schema.validate({})
-    assert moved["a"] != 0.1 and abs(moved["a"] - 0.1) <= tolerances.PERTURB_INPUT_ULPS * np.spacing(0.1)
-    assert moved["n"] == 3 and moved["v"][1] == 2.0 and moved["v"][0] != 0.5
-    assert 0.0 <= moved["edge"] <= 1.0
-    assert schema.validate({"a": 0.2})["a"] == 0.2  # a given value is the design file's (moved there)
-    assert nominal["a"] == 0.1
-
-
 #: issue 29: on another CPU, biped6_blf's scenario.joint_range.numpy.worst_excursion_deg moved by this much
 #: (deg) from the value this machine pins
 OTHER_MACHINE_EXCURSION_DEG = 1.18e-11
