@@ -75,6 +75,10 @@ class Law:
         calling ``certificate``); required with ``certificate``.
     certificate_what : str
         One line: what the margin is and what its proof covers.
+    premises : tuple of synth.premises.Premise
+        What the family's proof needs (bounds, regions, model class,
+        disturbance), each checked by :mod:`verify.checks.premises`; empty
+        for a family that claims no certificate (or states none).
     """
 
     name: str
@@ -96,6 +100,7 @@ class Law:
     certificate: ca.Function | None = None
     numpy_certificate: Callable | None = None
     certificate_what: str = ""
+    premises: tuple = ()
 
     def __post_init__(self):
         self._check_certificate()

@@ -98,6 +98,21 @@ Reading of the garbled parts (ours, justified below)
    (4) the LMI (13) assumes; the seed 003 gait (designs/biped6_blf.toml)
    keeps K between K(0) and K*, well inside (rho ~ 3e3 there).
 
+10. **Premises of the proof (``Law.premises``, issue 29).**  Theorem 1
+   needs (4) on the lumped term ``w = f + zeta - h`` of (10), with the law's
+   u in it: ``Delta_v' = K(t) Delta + w``, so along any run ``w = v' - a_d -
+   K(t) Delta`` from the plant's true acceleration. Read as
+   ``||w||^2 <= zeta0 + zeta1 ||Delta||^2`` (Q_zeta = Q_x = I), its figure
+   ``||w||^2 - zeta1 ||Delta||^2`` at a state is the least zeta0 for which it
+   holds there. With seed 003's law (11) w contains the whole drift
+   ``-M^-1 (C v + g)`` and the reference's ``-a_d``: tens of rad/s^2 on a
+   walking gait against zeta0 = 1. The option ``feedforward`` cancels the
+   model's f (and h) in u, which leaves the model's error alone in w. The
+   other premises: LMI (13) (design), the attraction level
+   ``(varrho + zeta0/2) / gamma`` inside the barrier level ``2 x+`` (design:
+   V may grow below the attraction level, so only then does the barrier hold
+   by the proof), and Delta(0) inside the barrier (the first sample).
+
 K* (``A + B K*`` Hurwitz) is placed per joint: the pair (A, B) is n
 decoupled double integrators (Brunovsky form), for which the extended
 Ackermann formula the seed cites reduces to Ackermann's formula per chain
@@ -181,6 +196,12 @@ OPTIONS = Schema(
     Option("lmi_eps", 1e-4, "-",
            "strictness margin of LMI (13): Sigma(P) <= -lmi_eps I; ours",
            low=0.0, low_open=True),
+    Option("feedforward", "none", "-",
+           "what the law feeds forward besides (11): 'none' (seed 003's u = M(q) K Delta), 'model' (u = M(q) K Delta "
+           "+ C(q, v) v + g(q): the model's f = -M^-1 (C v + g) of (10) cancelled, so the lumped term w of (4) "
+           "is the model's error minus h = a_d) or 'model_and_reference' (u = M(q) (K Delta + a_d) + C(q, v) v + "
+           "g(q): f and h cancelled, w is the model's error only); ours, not the seed's (issue 29)",
+           kind="str", choices=("none", "model", "model_and_reference")),
     Option("lmi_relative_margin", 1e-3, "-",
            "the final solve of LMI (13) asks Sigma(P) < 0 and R P R >= mu I for this Jacobi-scaled margin, "
            "the roundness t minimised again under it (synth.solvers.lmi.Interior); ours", low=0.0, low_open=True,
@@ -487,6 +508,8 @@ class BLFDesign:
             "c1": self.c1, "c2": self.c2, "c1_printed": self.c1_printed, "c2_printed": self.c2_printed,
             "attraction_level_P": self.attraction_level(),
             "barrier_level_P": 2.0 * self.x_plus,
+            "zeta0": self.zeta0,
+            "feedforward": self.options.get("feedforward", "none"),
         }
 
     def report_lines(self) -> list:
@@ -513,6 +536,10 @@ class BLFDesign:
             f"- Adaptation (12): p = {self.p:g}, lambda = {self.lam:g}, varrho = {self.varrho:g}; "
             f"c1 = {self.c1:.4g}, c2 = {self.c2:.4g} (printed formulas would give {self.c1_printed:.4g}, "
             f"{self.c2_printed:.4g}); z clipped at {self.z_clip:.4g} rad.",
+            f"- Perturbation bound (4): zeta0 = {self.zeta0:.4g} rad^2/s^4, zeta1 = {self.zeta1:.4g}; attraction level "
+            f"(varrho + zeta0/2) / gamma = {self.attraction_level():.4g} against the barrier level 2 x+ = "
+            f"{2.0 * self.x_plus:.4g}; feedforward: {self.options.get('feedforward', 'none')} "
+            f"({READINGS[self.options.get('feedforward', 'none')]}).",
         ]
 
 
@@ -663,8 +690,9 @@ def gain_range(design: BLFDesign) -> float:
 def law(design: BLFDesign):
     """The law (11) with adaptation (12) as a :class:`synth.law.Law`.
 
-    Layout: ``x = [q, v]``, ``r = [q_d, v_d, a_d]`` (a_d unused: the law
-    has no feedforward), ``z = [k_q (n), k_v (n)]`` the diagonals of K(t).
+    Layout: ``x = [q, v]``, ``r = [q_d, v_d, a_d]`` (a_d used only with
+    ``feedforward = "model_and_reference"``), ``z = [k_q (n), k_v (n)]`` the
+    diagonals of K(t). ``Law.premises``: :func:`premises`.
 
     Certificate (``Law.certificate``): the barrier margin
     ``1 - ||Delta||_P^2 / (2 x+)`` (:func:`barrier_margin`), a level of the
@@ -685,8 +713,9 @@ def law(design: BLFDesign):
     z = ca.SX.sym("z", 2 * n)
     delta = x - r[:2 * n]
     kq, kv = z[:n], z[n:]
-    # (11): g^-1 K Delta = M(q) K Delta, by RNEA with no velocity and no gravity (O(n), no M formed)
-    u = d.plant.mass_times(x[:n], kq * delta[:n] + kv * delta[n:])
+    # (11): g^-1 K Delta = M(q) K Delta, by RNEA with no velocity and no gravity (O(n), no M formed); with
+    # the option feedforward, the model's C v + g (and M a_d) too: one RNEA pass (module docstring, item 10)
+    u = _torque(d.plant, d.options.get("feedforward", "none"), x, r, kq * delta[:n] + kv * delta[n:])
     Pd = ca.mtimes(P, delta)
     zz = ca.fmin(math.pi * ca.dot(delta, Pd) / (4.0 * d.x_plus), d.z_clip)
     tz = ca.tan(zz)
@@ -724,7 +753,74 @@ def law(design: BLFDesign):
         z_names=tuple(f"kq_{j}" for j in names) + tuple(f"kv_{j}" for j in names),
         source=SOURCE, certificate=certificate, numpy_certificate=_numpy_certificate(d),
         certificate_what="barrier margin 1 - ||q - q_d, v - v_d||_P^2 / (2 x+): >= 0 inside the barrier "
-                         "(tan's argument of (12) below pi/2), where the BLF proof holds")
+                         "(tan's argument of (12) below pi/2), where the BLF proof holds",
+        premises=premises(d))
+
+
+#: the readings of the law whose lumped term (4) the report sets side by side (option feedforward)
+READINGS = {"none": "seed 003's law (11)", "model": "the model's M^-1 (C v + g) fed forward",
+            "model_and_reference": "the model's M^-1 (C v + g) and h = a_d fed forward"}
+
+
+def _torque(plant, feedforward: str, x, r, kdelta):
+    """u of (11) with the option ``feedforward`` (CasADi): M K Delta, + C v + g, or M (K Delta + a_d) + C v + g."""
+    n = plant.nq
+    if feedforward == "none":
+        return plant.mass_times(x[:n], kdelta)
+    acc = kdelta if feedforward == "model" else kdelta + r[2 * n:]
+    return plant.inverse_dynamics(x[:n], x[n:], acc)
+
+
+def premises(d: BLFDesign) -> tuple:
+    """What Theorem 1 of seed 003 needs (module docstring, item 10), as :class:`synth.premises.Premise` values."""
+    from synth.premises import Premise, reading, run_figure
+
+    n = d.n
+    x, r, z = ca.SX.sym("x", 2 * n), ca.SX.sym("r", 3 * n), ca.SX.sym("z", 2 * n)
+    tau, a = ca.SX.sym("tau", n), ca.SX.sym("a", n)
+    delta = x - r[:2 * n]
+    kdelta = z[:n] * delta[:n] + z[n:] * delta[n:]
+    w = a - r[2 * n:] - kdelta                       # the lumped term f + zeta - h of (10), with u of (11)
+    figure = ca.dot(w, w) - d.zeta1 * ca.dot(delta, delta)
+    level = ca.dot(delta, ca.mtimes(ca.DM(d.P), delta)) / (2.0 * d.x_plus)
+    s_att, barrier = d.attraction_level(), 2.0 * d.x_plus
+    plant, rate_hz, opt = d.plant, 1.0 / d.period, dict(d.options)
+
+    def tighten(zeta0):
+        """LMI (13) solved again with the least zeta0, and the attraction region it then gives."""
+        again = design(plant, rate_hz=rate_hz, **{**opt, "zeta0": float(zeta0)})
+        att, bar = again.attraction_level(), 2.0 * again.x_plus
+        # the attraction region {||Delta||_P^2 <= att} reaches |Delta_i| = sqrt(att (P^-1)_ii) on each axis
+        reach = np.sqrt(att * np.diag(np.linalg.inv(again.P)))
+        return {"zeta0": float(zeta0), "zeta1": again.zeta1, "gamma": again.gamma,
+                "lmi_sigma_max_eig": again.sigma_max_eig, "lmi_holds": bool(again.sigma_max_eig < 0.0),
+                "P_unchanged": bool(np.array_equal(again.P, d.P)),
+                "attraction_level_P": att, "barrier_level_P": bar, "attraction_over_barrier": att / bar,
+                "attraction_reach_q_rad": float(np.max(reach[:n])), "attraction_reach_v_rad_s": float(np.max(reach[n:])),
+                "barrier_box_q_rad": float(np.min(again.r[:n])),
+                "holds": bool(again.sigma_max_eig < 0.0 and att < bar)}
+
+    return (
+        Premise("lmi_13", "LMI (13)", f"Sigma(P) < 0 at gamma = {d.gamma:.4g}, zeta1 = {d.zeta1:.4g} "
+                "(seed 003 Theorem 1)", "design", bound=0.0, value=d.sigma_max_eig, held=d.sigma_max_eig < 0.0,
+                unit="(max eigenvalue)"),
+        Premise("perturbation_bound_4", "perturbation bound (4)",
+                f"||w||^2 <= zeta0 + zeta1 ||Delta||^2 with zeta1 = {d.zeta1:.4g} at every instant, w = f + zeta "
+                "- h of (10) with the law's u, i.e. v' - a_d - K(t) Delta from the plant's true acceleration",
+                "run", bound=d.zeta0, unit="rad^2/s^4", figure=run_figure("blf_4", x, r, z, tau, a, figure),
+                readings={f"feedforward = '{k}' ({v})": reading(f"blf_{k}", x, r, z, _torque(plant, k, x, r, kdelta))
+                          for k, v in READINGS.items()},
+                why="the figure ||w||^2 - zeta1 ||Delta||^2 is the least zeta0 for which (4) holds at that state",
+                then="the barrier set and the gains' range were kept by the runs (barrier_set check, certificate "
+                     "margin), not by the proof",
+                tighten=tighten),
+        Premise("attraction_inside_barrier", "attraction region inside the barrier",
+                f"(varrho + zeta0/2) / gamma < 2 x+ (||Delta||_P^2 levels; V may grow below the first, the barrier "
+                f"is the second)", "design", bound=barrier, value=s_att, held=s_att < barrier, unit="||Delta||_P^2"),
+        Premise("initial_inside_barrier", "Delta(0) inside the barrier",
+                "||Delta(0)||_P^2 / (2 x+) - 1 < 0 at the first sample", "initial", bound=0.0, unit="-",
+                figure=run_figure("blf_initial", x, r, z, tau, a, level - 1.0)),
+    )
 
 
 def _numpy_certificate(d: BLFDesign):
@@ -782,6 +878,7 @@ def _numpy_step(d: BLFDesign):
     c1, c2, den = d.c1, d.c2, 2.0 * d.lam
     K = np.zeros((n, 2 * n))                       # K(z): rewritten at each call, only its two diagonals
     K_q, K_v = _block_diagonals(K)
+    feedforward = d.options.get("feedforward", "none")
 
     def powered(U, sv, Vt, e):
         if e > 0:  # 0^e = 0: the singular values of the null space give 0 as they should
@@ -798,7 +895,11 @@ def _numpy_step(d: BLFDesign):
         delta = x - r[:2 * n]
         K_q[:] = z[:n]
         K_v[:] = z[n:]
-        u = dyn.M(x[:n]) @ (K @ delta)
+        if feedforward == "none":
+            u = dyn.M(x[:n]) @ (K @ delta)
+        else:  # item 10: the model's C v + g (and M a_d), from Pinocchio's matrices as printed
+            acc = K @ delta + (r[2 * n:] if feedforward == "model_and_reference" else 0.0)
+            u = dyn.M(x[:n]) @ acc + dyn.C(x[:n], x[n:]) @ x[n:] + dyn.g(x[:n])
         zb = min(math.pi * delta @ P @ delta / z_den, d.z_clip)
         t = math.tan(zb)
         Gam = t ** (d.p - 1.0) + t ** (d.p + 1.0)

@@ -90,6 +90,10 @@ class CampaignJob:
     rounding : plants.perturbation.Perturbation or None
         The rounding of the runs (the perturbation member ``rounding_ulps``: each period's end state
         moved by seeded ulps), carried to the workers with the job; None: the worker's own process's.
+    premises : dict or None
+        Robot runs of a law whose certificate has run premises (:mod:`verify.checks.premises`):
+        ``functions`` (serialized), ``reference`` (n_steps + 1, nr), ``disturbance`` (n_steps + 1, nq) at
+        every sample and at the end, ``split`` (the pins change inside the period); None: none to check.
     """
 
     design: str
@@ -107,6 +111,7 @@ class CampaignJob:
     board: dict = field(default_factory=dict)
     linear: dict = field(default_factory=dict)
     rounding: object = None
+    premises: dict | None = None
 
 
 def draw(job: CampaignJob, index: int, nq: int, n_noise: int):
@@ -333,6 +338,41 @@ def run_figures(job: CampaignJob, index: int, run: dict) -> dict:
         out["negative_margin_samples"] = int(np.count_nonzero(m < 0.0))
         # the bit is set exactly where the monitor is negative (same C function on the same inputs)
         out["bit_mismatch_samples"] = int(np.count_nonzero((m < 0.0) != ((S[ran] & STATUS_OUTSIDE_CERTIFICATE) != 0)))
+    if job.premises is not None and done > 0:
+        out["premises"] = _premise_figures(job, run, done)
+    return out
+
+
+def _premise_figures(job: CampaignJob, run: dict, done: int) -> dict:
+    """The run premises of the law's certificate along this run, with this drawn plant's dynamics
+    (:func:`verify.checks.premises.evaluate_arrays`): key -> largest figure, when, and its readings'."""
+    from ..checks import premises
+
+    p = job.premises
+    funcs = premises.deserialized(p["functions"])
+    tau_start, tau_end = premises.pins(np.asarray(run["u"], float)[:done], split=p["split"])
+    R, D = p["reference"], p["disturbance"]
+    z = run.get("z")
+    res = premises.evaluate_arrays(funcs, t=np.arange(done) * job.period, x=np.asarray(run["x"], float)[:done + 1],
+                                   r=R[:done], r_end=R[done], z=None if z is None else np.asarray(z, float)[:done + 1],
+                                   tau_start=tau_start, tau_end=tau_end, d=D[:done], d_end=D[done],
+                                   factors=run["factors"])
+    return {key: {**fig, "readings": res["readings"].get(key, {})} for key, fig in res["figures"].items()}
+
+
+def _premises_summary(results: list) -> dict:
+    """The largest figure of every run premise over the runs (which run, when) and of its readings."""
+    out = {}
+    for r in results:
+        for key, fig in (r.get("premises") or {}).items():
+            cur = out.get(key)
+            if cur is None or not fig["max"] <= cur["max"]:
+                out[key] = {"max": fig["max"], "t": fig["t"], "at": fig["at"], "run": r["index"],
+                            "readings": cur["readings"] if cur else {}}
+            for name, rd in fig.get("readings", {}).items():
+                best = out[key]["readings"].get(name)
+                if best is None or not rd["max"] <= best["max"]:
+                    out[key]["readings"][name] = {"max": rd["max"], "t": rd["t"], "run": r["index"]}
     return out
 
 
@@ -379,6 +419,8 @@ def build_job(st, art, spec, opt: dict, *, short: bool) -> CampaignJob:
         robot = {"nq": plant.nq, "monitor": law.certificate is not None,
                  "limits": {"q_min": np.asarray(plant.q_min, float), "q_max": np.asarray(plant.q_max, float),
                             "v_max": np.asarray(plant.v_max, float), "tau_max": np.asarray(plant.tau_max, float)}}
+        common["premises"] = _premises_payload(scaled, law, sc, n, period, disturbance=opt["disturbance"],
+                                               split=opt["loop"] != "state" and spec.switch_at is not None)
         if opt["loop"] == "state":
             return CampaignJob(kind="state", noise=float(opt["state_noise"]),
                                libraries={"host.so": host, "loops.so": loops,
@@ -399,6 +441,19 @@ def build_job(st, art, spec, opt: dict, *, short: bool) -> CampaignJob:
                        linear={"plant": plant.name, "options": {"dt": plant.params["dt"], "zc": plant.params["zc"]},
                                "measure": measure, "reference": np.asarray(sc.references(t)),
                                "digest": art.digest}, **common)
+
+
+def _premises_payload(sim, law, sc, n: int, period: float, *, disturbance: bool, split: bool) -> dict | None:
+    """The job's ``premises`` (CampaignJob): the run premises' functions and the arrays the workers need."""
+    from ..checks import premises
+
+    funcs = premises.serialized(premises.point_functions(sim.plant, law))
+    if funcs is None:
+        return None
+    t = np.arange(n + 1) * period
+    d = (sim.disturbance_samples(t) if disturbance else np.zeros((n + 1, sim.plant.nq)))
+    return {"functions": funcs, "reference": np.asarray(sc.references(t), float),
+            "disturbance": np.asarray(d, float).reshape(n + 1, sim.plant.nq), "split": bool(split)}
 
 
 #: how far the experiment's output may be from linear in the state (relative) for the campaign's matrix form
@@ -518,6 +573,12 @@ def summarize(job: CampaignJob, results: list, opt: dict, *, wall_s: float, core
         "wall_s": wall_s, "cores": cores,
         "runs_per_second_per_core": runs / wall_s / cores if wall_s > 0 else None,
     }
+    # the certificate's premises over the drawn plants (verify.checks.premises) and how far they are from the model
+    if any("premises" in r for r in results):
+        out["premises"] = _premises_summary(results)
+    if results:
+        out["largest_link_factor_deviation"] = float(max(np.max(np.abs(np.asarray(r["factors"], float) - 1.0),
+                                                                initial=0.0) for r in results))
     if any("min_margin" in r for r in results):
         margins = np.array([r["min_margin"] if r["min_margin"] is not None else np.nan for r in results])
         outside = [r["index"] for r in results if r["outside_certificate_samples"] > 0]

@@ -50,7 +50,7 @@ from ..board import table as board_mod, firmware_loop
 from ..campaigns import campaign as campaign_mod
 from . import design_file
 from ..loops import divergence, plant_sim, progress
-from ..checks import golden, readiness, tolerances
+from ..checks import golden, premises, readiness, tolerances
 from ..loops.closed_loop import STATUS_OUTSIDE_CERTIFICATE, simulate
 from ..loops.controllers import FirmwareController, NumpyController
 from ..checks.per_step import (certificate_comparison, host_certificate, host_step_from_state, per_step_comparison,
@@ -480,6 +480,10 @@ def _build(design_path, out_root, stage: list, *, duration, update_golden, with_
         stage[0] = "campaign"
         camp = campaign_mod.stage(st, art, spec, short=True)
         checks += camp.checks
+        # what the certificate's proof needs, judged on the runs above (verify.checks.premises; issue 29)
+        stage[0] = "certificate premises"
+        cert_premises = premises.assess(law, scenario, runs=runs, measured_metrics=measured, campaign=camp.metrics,
+                                        measured=None if traj_m is None else (traj_m, spec.switch_at is not None))
         # board readiness: the image ships only when the loop that runs on the board passes
         ready = readiness.assess(measured=measured, fil=fil, campaign=camp.metrics, latency=latency,
                                  margins=margins.get("gate"))
@@ -510,6 +514,7 @@ def _build(design_path, out_root, stage: list, *, duration, update_golden, with_
             "tracking": tracking,
             "per_step": per_step,
             "certificate": certificate,
+            "certificate_premises": cert_premises,
             "agreement": trajectory_agreement(traj_np, traj_c),
             "pil": pil if pil is not None else "skipped: no target build",
             "compared_with": compared.design_name if compared is not None else None,

@@ -552,6 +552,7 @@ def write_report(out_dir: Path, *, name: str, title: str, design, law, scenario,
                  plots: list[str], variant_lines: list[str] = ()) -> None:
     """Write ``report.md``: design, law, verification, closed-loop results, variants, generated code."""
     from ..checks.readiness import verdict_lines
+    from .premises import premises_lines
 
     m = metrics
     lines = [f"# {name}: {title}", ""]
@@ -562,6 +563,7 @@ def write_report(out_dir: Path, *, name: str, title: str, design, law, scenario,
     lines += [f"Law: {law.source}.", ""]
     lines += ["## Design", ""] + list(design.report_lines()) + [""]
     lines += checks_lines(m["checks"])
+    lines += premises_lines(m.get("certificate_premises"))
     lines += ["## Experiment", "", f"Scenario: {scenario.name}, {scenario.duration:g} s, "
               f"controller at {1 / law.period:g} Hz.", ""]
     lines += [f"- {n}" for n in scenario.notes] + [""]
