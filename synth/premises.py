@@ -21,8 +21,11 @@ Kinds (``Premise.kind``):
     bound`` with x the plant's true state, r the law's reference, z the
     law's internal state, tau the torque on the pins and a the plant's true
     acceleration at that instant (verify supplies it from the run's plant:
-    the nominal model or a drawn one), evaluated at both ends of every
-    period (the held torque is furthest from the continuous law at the end).
+    the nominal model or a drawn one; NaN on a plant without forward
+    dynamics, the cart-table, so a figure that needs it fails there),
+    evaluated at both ends of every period (the held torque is furthest
+    from the continuous law at the end). :func:`unclipped` and
+    :func:`continuous_law` are two such premises that several families share.
     ``readings`` are other torques for the same figure, evaluated at the
     same states (e.g. the paper's law and a feedforward variant).
 ``"certificate"``
@@ -126,6 +129,52 @@ class Premise:
         if self.held is not None:
             return bool(self.held)
         return None if self.value is None else bool(self.value <= self.bound)
+
+
+#: a torque equals the law's "exactly" within this fraction of ``1 + |tau_law|``: the same inverse dynamics on
+#: two paths in double agree to ~1e-14 (the model's CasADi functions against each other and Pinocchio);
+#: 1e-9 as verify.checks.tolerances.MODEL_REL_F64, restated (synth does not import verify)
+EXACT_TORQUE_REL = 1e-9
+
+
+def torque_excess(tau_law, tau_max):
+    """``max_i (|tau_law_i| - tau_max_i)`` (SX): > 0 exactly where the wrapper clips the law's torque."""
+    u_max = ca.DM(list(map(float, tau_max)))
+    return ca.mmax(ca.fmax(tau_law - u_max, -u_max - tau_law))
+
+
+def unclipped(family: str, x, r, z, tau_law, tau_max, *, statement: str = "|tau_law| <= tau_max at every instant",
+              then: str = "the saturated stretches were shown by simulation",
+              name: str = "the computed torque applied unclipped", unit: str = "N m (largest excess)") -> Premise:
+    """The premise "the law's output applied unclipped": its largest excess over the limit <= 0.
+
+    ``tau_law`` is the law's own (unclipped) output as SX of the step's ``x, r, z``; the figure is evaluated
+    at the run's states, not on the pins (which carry the clipped torque).
+    """
+    n = tau_law.numel()
+    tau, a = ca.SX.sym("tau", n), ca.SX.sym("a", n)
+    return Premise("unclipped", name, statement, "run", bound=0.0, unit=unit,
+                   figure=run_figure(f"{family}_unclipped", x, r, z, tau, a, torque_excess(tau_law, tau_max)),
+                   then=then)
+
+
+def continuous_law(family: str, x, r, z, tau_law, *, then: str) -> Premise:
+    """The premise "a continuous-time law": the torque on the pins is the law's at every instant.
+
+    Figure ``|tau - tau_law(x(t), r(t))| / (1 + |tau_law|)`` against :data:`EXACT_TORQUE_REL`: held at the
+    start of every period of an ideal loop, broken at its end by a zero-order hold wherever the state moved
+    (and by clipping, and by the board's late write).
+    """
+    n = tau_law.numel()
+    tau, a = ca.SX.sym("tau", n), ca.SX.sym("a", n)
+    gap = ca.norm_2(tau - tau_law) / (1.0 + ca.norm_2(tau_law))
+    return Premise("continuous_time", "a continuous-time law",
+                   "the torque on the pins is the law's tau(x(t), r(t)) at every instant (no hold)", "run",
+                   bound=EXACT_TORQUE_REL, unit="(of 1 + |tau_law|)",
+                   figure=run_figure(f"{family}_continuous", x, r, z, tau, a, gap),
+                   why="the figure is |tau - tau_law(x(t), r(t))| / (1 + |tau_law|); a zero-order hold alone "
+                       "breaks it at the end of every period in which the state moved",
+                   then=then)
 
 
 def run_figure(name: str, x, r, z, tau, a, figure) -> ca.Function:

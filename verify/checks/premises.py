@@ -52,27 +52,41 @@ def point_functions(plant, law):
     true acceleration ``a = FD(q, v, tau + d)`` of the plant with link factors
     f (``RigidBodyPlant.forward_dynamics_scaled``; ones: the nominal model);
     ``readings(x, r, z, d, f)`` every reading's figure with its own torque.
+
+    A plant without forward dynamics (the cart-table: ``x+ = A x + B u``) has no acceleration: ``a`` is NaN
+    there, so a figure that needs it fails rather than passes, while a figure of the law's own signals (its
+    unclipped output against its limit) is judged as on a robot. Its runs give the true state as the law's
+    x only when the law reads the whole state (``law.nx`` = the plant's); otherwise none is checked (None).
     """
     import casadi as ca
 
     premises = run_premises(law)
-    if not premises or not hasattr(plant, "forward_dynamics_scaled"):
+    if not premises:
         return None
-    n = plant.nq
-    x, r, z = ca.SX.sym("x", 2 * n), ca.SX.sym("r", 3 * n), ca.SX.sym("z", law.nz)
+    robot = hasattr(plant, "forward_dynamics_scaled")
+    if robot:
+        n = plant.nq
+        nx, nr = 2 * n, 3 * n
+    else:
+        A = getattr(plant, "A", None)
+        if A is None or np.asarray(A).shape[0] != law.nx:
+            return None
+        n, nx, nr = law.nu, law.nx, law.nr
+    x, r, z = ca.SX.sym("x", nx), ca.SX.sym("r", nr), ca.SX.sym("z", law.nz)
     tau, d, f = ca.SX.sym("tau", n), ca.SX.sym("d", n), ca.SX.sym("f", 3 * n)
 
-    def acc(t):
-        return plant.forward_dynamics_scaled(x[:n], x[n:], t + d, f)
+    def acc(t, p):
+        if robot:
+            return plant.forward_dynamics_scaled(x[:n], x[n:], t + d, f)
+        return ca.DM(np.full(p.figure.numel_in(4), np.nan))
 
-    a = acc(tau)
     actual = ca.Function("premises_actual", [x, r, z, tau, d, f],
-                         [ca.vertcat(*[p.figure(x, r, z, tau, a) for p in premises])])
+                         [ca.vertcat(*[p.figure(x, r, z, tau, acc(tau, p)) for p in premises])])
     columns, outs = [], []
     for p in premises:
         for name, g in p.readings.items():
             tj = g(x, r, z)
-            outs.append(p.figure(x, r, z, tj, acc(tj)))
+            outs.append(p.figure(x, r, z, tj, acc(tj, p)))
             columns.append((p.key, name))
     readings = ca.Function("premises_readings", [x, r, z, d, f], [ca.vertcat(*outs) if outs else ca.DM(0, 1)])
     return {"actual": actual, "readings": readings, "keys": [p.key for p in premises],
@@ -192,6 +206,8 @@ def evaluate_run(funcs, traj, scenario, *, split: bool = False, factors=None) ->
     tau_start, tau_end = pins(traj.u, split=split)
     nq = tau_start.shape[1]
     d_all = sim.disturbance_samples(np.append(traj.t, t_end))
+    if d_all.size != (n + 1) * nq:  # a plant with no disturbance input (LinearSimulator's are (N + 1, 0))
+        d_all = np.zeros((n + 1, nq))
     return evaluate_arrays(funcs, t=traj.t, x=traj.x, r=traj.r, r_end=scenario.references(np.array([t_end]))[0],
                            z=traj.z, tau_start=tau_start, tau_end=tau_end, d=d_all[:n].reshape(n, nq),
                            d_end=d_all[n].reshape(nq), factors=factors)
@@ -219,7 +235,7 @@ def assess(law, scenario, *, runs: dict, measured=None, measured_metrics=None, c
                "the family lists no premises for its certificate")
         return {"applies": False, "reason": why}
     plant = scenario.simulator.plant
-    funcs = point_functions(plant, law) if hasattr(scenario.simulator, "period_function") else None
+    funcs = point_functions(plant, law)
     along = {}
     if funcs is not None:
         labels = {"numpy": NOMINAL_NUMPY, "generated_c": NOMINAL_C}
@@ -264,20 +280,19 @@ def _judge(p, law, runs, along, measured, measured_metrics, camp) -> dict:
             ev.append(_where(f"{CAMPAIGN} ({camp['runs']} runs)", cp["max"], p.bound, bool(cp["max"] <= p.bound),
                              t=cp["t"], at=cp["at"], run=cp["run"], readings=cp.get("readings", {})))
         if not ev:
-            ev.append(_where("no run of a robot plant to check it on", None, p.bound, None))
+            ev.append(_where("no run gives the law's inputs and the plant's state to check it on", None, p.bound,
+                             None))
     elif p.kind == "certificate":
         for key, where in (("numpy", NOMINAL_NUMPY), ("generated_c", NOMINAL_C)):
             if key in runs and law.numpy_certificate is not None:
                 tr = runs[key]
-                m = np.array([law.numpy_certificate(tr.x[k], tr.r[k], tr.z[k] if tr.z is not None else np.zeros(0))
-                              for k in range(len(tr.t))])
+                m = _margins(law, tr)
                 k = _argmax(-m)
                 ev.append(_where(where, -_value(-m, k), 0.0, bool(np.isfinite(m[k]) and m[k] >= 0.0),
                                  t=float(tr.t[k]), at="a sample", figure="smallest certificate margin"))
         if measured is not None and law.numpy_certificate is not None:
             tr = measured[0]
-            m = np.array([law.numpy_certificate(tr.x[k], tr.r[k], tr.z[k] if tr.z is not None else np.zeros(0))
-                          for k in range(len(tr.t))])
+            m = _margins(law, tr)
             k = _argmax(-m)
             ev.append(_where(MEASURED, -_value(-m, k), 0.0, bool(np.isfinite(m[k]) and m[k] >= 0.0),
                              t=float(tr.t[k]), at="a sample", figure="smallest certificate margin"))
@@ -307,6 +322,19 @@ def _judge(p, law, runs, along, measured, measured_metrics, camp) -> dict:
     failed = next((x for x in ev if x["held"] is False), None)
     e["failed_at"] = failed
     return e
+
+
+def _margins(law, tr) -> np.ndarray:
+    """The law's numpy certificate at every sample of a run.
+
+    On the plant's true state where the law reads the state (a robot law: the proof's region is one of q, not
+    of the board's estimate of it), else on what the step read (an output-feedback law's measured output,
+    exact in the nominal runs).
+    """
+    N = len(tr.t)
+    xs = tr.x[:N] if np.shape(tr.x)[1] == law.nx else tr.y
+    zs = tr.z if tr.z is not None else np.zeros((N + 1, 0))
+    return np.array([law.numpy_certificate(xs[k], tr.r[k], zs[k]) for k in range(N)])
 
 
 def _estimate_error(mm: dict) -> float:
