@@ -465,7 +465,8 @@ def law(design: HinfBlockDesign) -> Law:
     zero increment holds at every state by the Riccati equation itself (a
     margin that cannot go negative would be invented). What the proof
     assumes and a sample can break: the computed torque applied unclipped
-    (SATURATED) and z in its l1 range (Z_LIMITED / Z_REJECTED).
+    (SATURATED) and z in its l1 range (Z_LIMITED / Z_REJECTED). The
+    proof's premises, checked by verify: ``Law.premises`` (:func:`premises`).
     """
     plant = design.plant
     n, d = plant.nq, design.delta
@@ -520,4 +521,30 @@ def law(design: HinfBlockDesign) -> Law:
         u_min=-plant.tau_max, u_max=plant.tau_max, period=d,
         **robot_signal_names(names),
         z_names=tuple(f"e01_{j}" for j in names) + tuple(f"e02_{j}" for j in names),
-        source=SOURCE)
+        source=SOURCE, premises=premises(design, x, r, z, tau))
+
+
+def premises(design: HinfBlockDesign, x, r, z, tau_law) -> tuple:
+    """What the Block Control H-infinity argument needs (the law's docstring), as :class:`synth.premises.Premise`.
+
+    The game Riccati solutions certify an l2 gain of the error system of the Euler model (5) for every
+    state and increment: gamma above each step's gamma* (design), the Euler model itself (the runs
+    integrate the continuous plant, so no run is a run of (5)), the computed torque unclipped, and the
+    plant's M, C, G in the law.
+    """
+    from synth.premises import Premise, unclipped
+
+    gstar = float(max(design.gamma_star))
+    return (
+        Premise("game_riccati", "game Riccati equations (3)-(4)", f"gamma = {design.gamma:g} above each step's "
+                "gamma*", "design", bound=design.gamma, value=gstar, held=gstar < design.gamma,
+                unit="(largest gamma*)"),
+        Premise("euler_model", "the Euler model (5)", "the plant is x1+ = x1 + delta x2, x2+ = x2 + delta M^-1 "
+                "(tau + f - C x2 - G) over each period", "unchecked",
+                why="the proof is for the Euler-discretized plant (5); the runs integrate the continuous plant "
+                    "(RK4), as seed 000 runs its discrete law, and the error of (5) over a period is not bounded "
+                    "by the design"),
+        unclipped("hinf_block", x, r, z, tau_law, design.plant.tau_max),
+        Premise("model", "the plant is the model", "M, C, G of the plant are the law's", "model",
+                then="the drawn plants' runs were shown by simulation"),
+    )

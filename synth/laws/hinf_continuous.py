@@ -188,9 +188,9 @@ def law(design: HinfContinuousDesign) -> Law:
     storage ``V = s'Ms/2`` holds globally (skew-symmetry only, no model
     bound, no state region), so there is no region to leave; and V's
     decrease over one sample depends on the disturbance w of that sample,
-    which (x, r, z) does not contain. The proof's one assumption that a
-    sample can break, the computed torque applied unclipped, is the
-    wrapper's SATURATED bit already.
+    which (x, r, z) does not contain. What the proof assumes of a run (the
+    torque unclipped, applied at every instant, the model's plant) is
+    ``Law.premises`` (:func:`premises`), checked by verify.
 
     The model terms ``M(q) alpha + C(q, v) v_r + G(q)`` are one two-velocity
     RNEA pass (:attr:`plants.RigidBodyPlant.inverse_dynamics_two_velocity`):
@@ -231,4 +231,30 @@ def law(design: HinfContinuousDesign) -> Law:
         name="hinf_continuous", step=step, numpy_step=numpy_step, z0=np.zeros(0),
         u_min=-plant.tau_max, u_max=plant.tau_max, period=1.0 / design.rate_hz,
         **robot_signal_names(names),
-        source=SOURCE)
+        source=SOURCE, premises=premises(design, x, r, z, tau))
+
+
+def premises(design: HinfContinuousDesign, x, r, z, tau_law) -> tuple:
+    """What the storage argument of the module docstring needs, as :class:`synth.premises.Premise` values.
+
+    The dissipation inequality holds for any torque w that enters the model's closed loop; the claim
+    that w is the experiment's disturbance torque needs the rest of that loop to be the proof's: kappa =
+    1/(2 gamma^2) + rho^2/2 (design), the computed torque applied unclipped, applied at every instant (a
+    continuous-time law: a zero-order hold, like a model error, adds a state-dependent torque to w that
+    the L2 bound does not treat), and the plant's M, C, G in the law (the model).
+    """
+    from synth.premises import Premise, continuous_law, unclipped
+
+    need = 1.0 / (2.0 * design.gamma ** 2) + design.rho ** 2 / 2.0
+    return (
+        # kappa is this sum by definition (HinfContinuousDesign.kappa): 0 by construction, stated for the report
+        Premise("hji", "HJI inequality of V = s'Ms/2", "kappa >= 1/(2 gamma^2) + rho^2/2", "design", bound=0.0,
+                value=need - design.kappa, unit="N m s/rad (1/(2 gamma^2) + rho^2/2 - kappa)"),
+        unclipped("hinf_continuous", x, r, z, tau_law, design.plant.tau_max,
+                  statement="|tau_law(x(t), r(t))| <= tau_max at every instant"),
+        continuous_law("hinf_continuous", x, r, z, tau_law,
+                       then="the sampled (held) law's tracking and disturbance rejection were shown by simulation"),
+        Premise("model", "the plant is the model", "M, C, G of the plant are the law's (a model error enters w as a "
+                "function of the state, which the L2 bound does not treat)", "model",
+                then="the drawn plants' runs were shown by simulation"),
+    )

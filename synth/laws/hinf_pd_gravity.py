@@ -424,7 +424,9 @@ def law(design: HinfPdGravityDesign) -> Law:
     level of V is not needed). The margin is the smallest normalised slack
     ``1 - |2 q_i - (q_min,i + q_max,i)| / (q_max,i - q_min,i)`` (joints with a
     finite range; none: no certificate). It does not cover the proof's other
-    assumption, a constant q_d (a regulator), which no sample of r can show.
+    assumption, a constant q_d (a regulator), which no sample of r can show;
+    ``Law.premises`` (:func:`premises`) lists it with the others, checked
+    along the runs by verify.
     """
     plant = design.plant
     n = plant.nq
@@ -467,4 +469,46 @@ def law(design: HinfPdGravityDesign) -> Law:
                                      "decrease (HJI) holds for every v, w while it is >= 0")
     return Law(name="hinf_pd_gravity", step=step, numpy_step=numpy_step, z0=np.zeros(0),
                u_min=-plant.tau_max, u_max=plant.tau_max, period=1.0 / design.rate_hz,
-               **robot_signal_names(plant.joint_names), source=SOURCE, **cert)
+               **robot_signal_names(plant.joint_names), source=SOURCE, **cert,
+               premises=premises(design, x, r, z, tau, has_box=bool(cert)))
+
+
+def premises(design: HinfPdGravityDesign, x, r, z, tau_law, *, has_box: bool) -> tuple:
+    """What the strict-Lyapunov / HJI argument of the module docstring needs, as :class:`synth.premises.Premise`.
+
+    The dissipation inequality holds for any torque w that enters the model's closed loop; the claim that
+    w is the experiment's disturbance needs the rest of the loop to be the proof's: Q > 0 and P_V > 0
+    (design), q in the joint box its constants hold on (the certificate), a constant q_d (a regulator), the
+    torque unclipped and applied at every instant (a continuous-time law: a hold or a clip adds a
+    state-dependent torque to w), and a plant whose M and C those constants bound (the model's own).
+    """
+    from synth.premises import Premise, continuous_law, run_figure, unclipped
+
+    n = design.plant.nq
+    tau, a = ca.SX.sym("tau", n), ca.SX.sym("a", n)
+    worst = min(design.q_min_eig, design.pv_min_eig)
+    out = [
+        Premise("strict_lyapunov", "strict Lyapunov function and HJI inequality",
+                "lambda_min(Q) > 0 and lambda_min(P_V) > 0 (module docstring, with the certified m_min, m_max, k_C1)",
+                "design", bound=0.0, value=-worst, held=worst > 0.0, unit="(minus the smaller eigenvalue)"),
+        # design() raises unless every residual is within HJI_ROUNDOFF_REL of its terms: a built design held it
+        Premise("hji_sampled", "HJI inequality at sampled states", "the exact dV/dt + |z|^2/2 - gamma^2 |w|^2/2 at "
+                f"{design.hji_samples} seeded states of the box at most -lambda_min(Q) (psi^2 + |v|^2) (design "
+                "check 2.)", "design", bound=0.0, value=design.hji_worst, held=True,
+                unit="(worst residual; held: within the round-off the design allows)"),
+        Premise("regulator", "a constant q_d (a regulator)", "v_d = a_d = 0 at every instant", "run", bound=0.0,
+                unit="(|[v_d, a_d]|, rad/s and rad/s^2)",
+                figure=run_figure("hinf_pd_gravity_regulator", x, r, z, tau, a, ca.norm_2(r[n:3 * n])),
+                then="the tracking of a moving q_d was shown by simulation"),
+        unclipped("hinf_pd_gravity", x, r, z, tau_law, design.plant.tau_max),
+        continuous_law("hinf_pd_gravity", x, r, z, tau_law,
+                       then="the sampled (held) regulator's convergence was shown by simulation (the design's "
+                            "sampled-data check 3. linearises it)"),
+        Premise("model", "the model's constants bound the plant", "M and C of the plant within the certified "
+                "m_min, m_max, k_C1 (the model's own; a drawn plant's are not computed)", "model",
+                then="the drawn plants' runs were shown by simulation"),
+    ]
+    if has_box:
+        out.insert(2, Premise("joint_box", "q in the certified joint box", "the law's certificate margin >= 0",
+                              "certificate", then="the runs outside the box were shown by simulation"))
+    return tuple(out)
