@@ -442,7 +442,8 @@ def law(design: PDFeedforwardDesign) -> Law:
 
     Certificate (``Law.certificate``): the region where Kelly's bounds hold
     (q and q_d in the joint box, ||v_d|| and ||a_d|| within the design's sup
-    norms), as the smallest normalised slack (:func:`_bounds_margin`).
+    norms), as the smallest normalised slack (:func:`_bounds_margin`). What
+    else the proof needs of a run: ``Law.premises`` (:func:`premises`).
     """
     plant = design.plant
     n = plant.nq
@@ -474,7 +475,51 @@ def law(design: PDFeedforwardDesign) -> Law:
         source=SOURCE, certificate=make_certificate("pd_feedforward", x, r, z, _bounds_margin(design, q, qd, vd, ad, ca)),
         numpy_certificate=_numpy_certificate(design),
         certificate_what="Kelly's bounds region: min of the normalised slacks of q and q_d in the joint box, "
-                         "||v_d|| <= sup ||v_d||, ||a_d|| <= sup ||a_d|| of the design (k_h holds there)")
+                         "||v_d|| <= sup ||v_d||, ||a_d|| <= sup ||a_d|| of the design (k_h holds there)",
+        premises=premises(design, x, r, z, tau))
+
+
+def premises(design: PDFeedforwardDesign, x, r, z, tau_law) -> tuple:
+    """What the seed-002 proof needs (module docstring, 1.-2.) as :class:`synth.premises.Premise` values.
+
+    The proof's closed loop is the robot of the model driven by the law's
+    torque at every instant, with no disturbance: along a run, the torque
+    the model needs for the plant's true acceleration, ``M(q) a + C(q, v) v
+    + g(q)``, must be the law's ``tau(x, r)``. A zero-order hold, a model
+    error, a disturbance, saturation or an estimated state all break it.
+    """
+    from synth.premises import EXACT_TORQUE_REL, Premise, run_figure
+
+    plant = design.plant
+    n = plant.nq
+    tau, a = ca.SX.sym("tau", n), ca.SX.sym("a", n)
+    need = plant.inverse_dynamics(x[:n], x[n:], a)
+    figure = ca.norm_2(need - tau_law) / (1.0 + ca.norm_2(tau_law))
+    S = np.asarray(design.scale, float) if design.scale is not None else np.eye(n)
+    kp_min = float(np.linalg.eigvalsh(S @ design.Kp @ S).min())
+    return (
+        Premise("uniqueness", "equilibrium uniqueness (seed 002 Sec. III-A)",
+                "k_h = k_M sup|a_d| + k_C2 sup|v_d|^2 + k_g below lambda_min(Kp) (in the bounds' coordinates)",
+                "design", bound=kp_min, value=design.k_h, held=kp_min > design.k_h, unit="N m/rad"),
+        Premise("lyapunov_kv", "local exponential stability (seed 002 Sec. III-B, as derived)",
+                "the quadratic form of dV/dt negative: 4 eps s (kv - k_C1 v_M - eps m_max) - b^2 > 0",
+                "design", bound=0.0, value=-design.margin, held=design.margin > 0.0, unit="(minus the margin)"),
+        Premise("bounds_region", "Kelly's bounds region", "q and q_d in the box the constants are certified over, "
+                "||v_d||, ||a_d|| within the design's sup norms (the law's certificate margin >= 0)", "certificate",
+                then="the run's tracking was shown by simulation"),
+        Premise("closed_loop", "the proof's closed loop",
+                "the torque the model needs for the plant's acceleration, M(q) a + C(q, v) v + g(q), is the law's "
+                "tau(x(t), r(t)) at every instant: exact model, continuous-time law, exact state, no disturbance",
+                "run", bound=EXACT_TORQUE_REL, unit="(of 1 + |tau_law|)",
+                figure=run_figure("pd_feedforward_loop", x, r, z, tau, a, figure),
+                why="the figure is |M a + C v + g - tau_law| / (1 + |tau_law|); a zero-order hold alone breaks it "
+                    "at the end of every period",
+                then="convergence of the sampled, estimated, disturbed loop was shown by simulation (the sampled-"
+                     "data check of the design linearises it)"),
+        Premise("local_basin", "the basin of local exponential stability", "(e, de) starts and stays where the "
+                "cubic term of dV/dt is dominated", "unchecked",
+                why="the proof is local with no computable radius (module docstring, 2.)"),
+    )
 
 
 def _certified_box(design: PDFeedforwardDesign) -> tuple:
