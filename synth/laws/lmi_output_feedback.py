@@ -657,4 +657,29 @@ def law(des: LmiOutputFeedbackDesign):
         u_min=np.array([-des.u_max]), u_max=np.array([des.u_max]), period=des.dt,
         x_names=("p",), r_names=("p_ref",), z_names=tuple(f"xc{i}" for i in range(n)), u_names=("jerk",),
         source="seed 001 (001_e72d8f7b1b7b8be2.txt) eqs. (10)-(29); Kothare et al. 1996; Scherer et al. 1997",
+        premises=premises(des),
+    )
+
+
+def premises(des: LmiOutputFeedbackDesign) -> tuple:
+    """What the invariant-ellipsoid argument of (14)-(28) needs, as :class:`synth.premises.Premise` values.
+
+    The LMIs make {x_e' W x_e <= 1} invariant for the nominal cart-table with no disturbance and the exact
+    ZMP fed back, and inside it |u| <= u_max (25), |p| <= p_max (28): the initial state must be inside it
+    (design), the closed loop must stay there (the certificate), and the plant and its reading must be the
+    model's.
+    """
+    from synth.premises import Premise
+
+    return (
+        Premise("ellipsoid_20", "initial state in the invariant ellipsoid (20)", "x_e(0)' W x_e(0) <= 1 for the "
+                "design's step (the LMIs (17)-(21) solved, each re-checked)", "design", bound=1.0 + BOUND_RTOL,
+                value=float(des.certificate["x0_level"]), held=des.guaranteed, unit="(level)"),
+        Premise("ellipsoid_run", "the run inside the ellipsoid", "the law's certificate margin >= 0 at every sample "
+                "(the ellipsoid's shadow on [p; x_c]: necessary, not sufficient, as the rest of x is not measured)",
+                "certificate", then="the constraints |u| <= u_max and |p| <= p_max were shown by the run"),
+        Premise("model", "the plant is the cart-table model (6)", "A, B, C of the plant are the design's (zc, dt)",
+                "model", then="the drawn CoM heights' runs were shown by simulation"),
+        Premise("exact_output", "the exact ZMP fed back, no disturbance", "p(k) read without noise", "noise",
+                then="the noisy runs were shown by simulation"),
     )

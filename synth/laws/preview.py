@@ -163,7 +163,9 @@ def law(des: PreviewDesign):
     with no region to leave; its decrease over one sample depends on the
     reference beyond the preview window, not in (x, r, z), and the nominal
     decrease holds at every state by the DARE itself. Leaving the linear
-    regime is the SATURATED bit.
+    regime is the SATURATED bit. What that stability needs of a run (the DARE
+    solved, the jerk unclipped, the model's plant, the exact state) is
+    ``Law.premises`` (:func:`premises`), checked by verify.
     """
     import casadi as ca
 
@@ -197,4 +199,33 @@ def law(des: PreviewDesign):
         r_names=tuple(f"p_ref[k+{j}]" for j in range(NL + 1)),
         z_names=("sum_e",), u_names=("jerk",),
         source="seed 001 (001_e72d8f7b1b7b8be2.txt) eqs. (7)-(9); Kajita et al. ICRA 2003",
+        premises=premises(des, x, r, z, u),
+    )
+
+
+def premises(des: PreviewDesign, x, r, z, u_law) -> tuple:
+    """What the DARE's stability claim needs (law docstring), as :class:`synth.premises.Premise` values.
+
+    The report gives the closed-loop spectral radius of the augmented increment system: a guarantee for the
+    linear loop of the design, i.e. the DARE (9) solved (its residual and the two solvers' agreement), its
+    gain stabilizing, the law's jerk applied unclipped (the design has no constraint: u_max is a guard), the
+    plant the design's cart-table, and its state X read exactly.
+    """
+    from synth.premises import Premise, unclipped
+
+    g = des.gains
+    return (
+        Premise("dare", "the DARE (9) solved", "relative residual of SciPy's solution and its disagreement with "
+                "the doubling solver within dare_rtol", "design", bound=g.dare.rtol, value=g.dare.worst,
+                unit="(relative)"),
+        Premise("stabilizing", "a stabilizing gain", "spectral radius of the augmented closed loop below 1",
+                "design", bound=1.0, value=g.spectral_radius, held=g.spectral_radius < 1.0, unit="-"),
+        unclipped("preview", x, r, z, u_law, [des.u_max], name="the law's jerk applied unclipped",
+                  statement="|u_law| <= u_max at every sample (the design is unconstrained)", unit="m/s^3 (largest "
+                  "excess)", then="the saturated stretches were shown by simulation"),
+        Premise("model", "the plant is the design's cart-table (6)", "A, B, C of the plant are the design's "
+                f"(zc = {des.zc:g} m, dt = {des.dt:g} s)", "model",
+                then="the drawn CoM heights' runs were shown by simulation"),
+        Premise("exact_state", "the exact state fed back", "X(k) read without noise", "noise",
+                then="the noisy runs were shown by simulation"),
     )
