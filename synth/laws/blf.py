@@ -819,7 +819,13 @@ def premises(d: BLFDesign) -> tuple:
                 f"is the second)", "design", bound=barrier, value=s_att, held=s_att < barrier, unit="||Delta||_P^2"),
         Premise("initial_inside_barrier", "Delta(0) inside the barrier",
                 "||Delta(0)||_P^2 / (2 x+) - 1 < 0 at the first sample", "initial", bound=0.0, unit="-",
-                figure=run_figure("blf_initial", x, r, z, tau, a, level - 1.0)),
+                figure=run_figure("blf_initial", x, r, z, tau, a, level - 1.0),
+                then="the run started outside the barrier set: where it went was shown by simulation"),
+        # the theorem's conclusion rather than a premise, listed with them: a run that left the barrier (between
+        # the samples (4) is checked at, or past the clip of z the discrete law adds) is not the theorem's run
+        Premise("inside_barrier", "the run inside the barrier set", "the law's certificate margin 1 - "
+                "||Delta||_P^2 / (2 x+) >= 0 at every sample (Theorem 1 keeps Delta there)", "certificate",
+                then="the samples outside the barrier ran on the clipped z: shown by simulation only"),
     )
 
 
