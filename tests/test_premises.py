@@ -11,6 +11,7 @@ attraction-inside-barrier premise. Short runs only (20-30 samples).
 """
 
 import math
+import re
 from dataclasses import replace
 from pathlib import Path
 
@@ -290,6 +291,11 @@ def test_blf_report_says_the_proof_does_not_cover_its_run_and_gives_the_least_ze
     text = "\n".join(premises_lines(res))
     assert "**The proof does not cover this run**" in text
     assert f"is {least:.4g} rad^2/s^4" in text and "**it does not hold**" in text
+    # the statements' |w|, ||Delta||^2 are escaped: every row of a table has its header's cells
+    for table in text.split("\n\n"):
+        rows = [r for r in table.splitlines() if r.startswith("|")]
+        widths = {len(re.split(r"(?<!\\)\|", r)) for r in rows}
+        assert len(widths) <= 1, table
 
 
 def test_blf_tightened_certificate_holds_exactly_below_its_edge(biped6_blf):

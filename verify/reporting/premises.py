@@ -17,6 +17,12 @@ def _num(v, unit: str = "") -> str:
     return str(v)
 
 
+def _escape(text: str) -> str:
+    """Text safe in a markdown cell: |tau|, ||w||^2 would end the cell (as verify.reporting.report's, restated:
+    the report imports this module)."""
+    return str(text).replace("|", "\\|").replace("\n", " ")
+
+
 def _held(h) -> str:
     return {True: "held", False: "**failed**", None: "not checked"}[h]
 
@@ -50,8 +56,9 @@ def premises_lines(m) -> list[str]:
             name = f"{p['name']}" if i == 0 else ""
             need = p["statement"] if i == 0 else ""
             fig = _num(e["value"]) + (f" ({e['figure']})" if e.get("figure") else "")
-            lines.append(f"| {name} | {need} | {e['where']} | {fig} | {_num(e['bound'])} {p['unit']} | "
-                         f"{_held(e['held'])} | {_when(e)} |")
+            lines.append(f"| {_escape(name)} | {_escape(need)} | {_escape(e['where'])} | {_escape(fig)} | "
+                         f"{_escape(_num(e['bound']))} {_escape(p['unit'])} | {_held(e['held'])} | "
+                         f"{_escape(_when(e))} |")
     lines.append("")
     for p in m["premises"]:
         if p["held"] is None and p.get("why"):
@@ -68,7 +75,7 @@ def premises_lines(m) -> list[str]:
         names = list(readings[0][1])
         lines += [f"### {p['name']}: the figure under each reading of the law (at every sample, each reading's own "
                   "torque at the run's states)", "",
-                  "| reading | " + " | ".join(w for w, _ in readings) + " |",
+                  "| reading | " + " | ".join(_escape(w) for w, _ in readings) + " |",
                   "|---|" + "---|" * len(readings)]
         for name in names:
             cells = []
@@ -76,7 +83,7 @@ def premises_lines(m) -> list[str]:
                 v = rd.get(name)
                 cells.append("-" if v is None else _num(v["max"]) + (f" (run {v['run']})" if v.get("run") is not None
                                                                      else ""))
-            lines.append(f"| {name} | " + " | ".join(cells) + " |")
+            lines.append(f"| {_escape(name)} | " + " | ".join(cells) + " |")
         lines += ["", f"Each cell: the largest figure ({p['unit']}) over the samples, against the design's "
                       f"{_num(p['bound'])}.", ""]
     for key, t in (m.get("tightened") or {}).items():
