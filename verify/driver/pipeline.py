@@ -50,7 +50,7 @@ from ..board import assumptions as board_assumptions, table as board_mod, firmwa
 from ..campaigns import campaign as campaign_mod
 from . import advice, design_file
 from ..loops import divergence, plant_sim, progress
-from ..checks import golden, readiness, tolerances
+from ..checks import golden, premises, readiness, tolerances
 from ..loops.closed_loop import STATUS_OUTSIDE_CERTIFICATE, simulate
 from ..loops.controllers import FirmwareController, NumpyController
 from ..checks.per_step import (certificate_comparison, host_certificate, host_step_from_state, observer_inputs,
@@ -548,6 +548,10 @@ def _build(design_path, out_root, stage: list, seen: dict, *, duration, update_g
         stage[0] = "campaign"
         camp = campaign_mod.stage(st, art, spec, short=True)
         checks += camp.checks
+        # what the certificate's proof needs, judged on the runs above (verify.checks.premises; issue 29)
+        stage[0] = "certificate premises"
+        cert_premises = premises.assess(law, scenario, runs=runs, measured_metrics=measured, campaign=camp.metrics,
+                                        measured=None if traj_m is None else (traj_m, spec.switch_at is not None))
         # board readiness: the image ships only when the loop that runs on the board passes
         ready = readiness.assess(measured=measured, fil=fil, campaign=camp.metrics, latency=latency,
                                  margins=margins.get("gate"),
@@ -580,6 +584,7 @@ def _build(design_path, out_root, stage: list, seen: dict, *, duration, update_g
             "tracking": tracking,
             "per_step": per_step,
             "certificate": certificate,
+            "certificate_premises": cert_premises,
             "agreement": trajectory_agreement(traj_np, traj_c),
             "pil": pil if pil is not None else "skipped: no target build",
             "compared_with": compared.design_name if compared is not None else None,
