@@ -225,7 +225,8 @@ def _turn_window(plant, reference, duration: float, joints) -> tuple[np.ndarray,
     return centre - np.pi, centre + np.pi
 
 
-def board_spec(table: dict, plant, law, *, reference, duration: float, disturbance_rms=None) -> cb.BoardSpec:
+def board_spec(table: dict, plant, law, *, reference, duration: float, disturbance_rms=None,
+               design_duration: float | None = None) -> cb.BoardSpec:
     """The :class:`codegen.board.BoardSpec` of a design: its ``[board]`` table over the defaults.
 
     Parameters
@@ -245,6 +246,10 @@ def board_spec(table: dict, plant, law, *, reference, duration: float, disturban
     disturbance_rms : array_like, optional
         RMS per joint of the experiment's disturbance torque (N m): the observer's default torque noise
         includes it (the disturbance is torque its model does not know).
+    design_duration : float, optional
+        Length of the design's own experiment (s; default ``duration``): what the image is designed over
+        (the observer's operating point, a continuous joint's turn window), so that a shorter build
+        (``--duration``) verifies the same observer and calibration as the full one.
 
     Raises
     ------
@@ -257,6 +262,7 @@ def board_spec(table: dict, plant, law, *, reference, duration: float, disturban
     ValueError
         The design has no board (:func:`applies`).
     """
+    design_duration = float(duration if design_duration is None else design_duration)
     why = applies(plant, law)
     if why is not None:
         raise ValueError(f"no board for this design: {why}")
@@ -292,7 +298,7 @@ def board_spec(table: dict, plant, law, *, reference, duration: float, disturban
     q_lo, q_hi = np.array(plant.q_min, dtype=float), np.array(plant.q_max, dtype=float)
     turn = np.flatnonzero(np.asarray(getattr(plant, "continuous", ()) or [False] * n, dtype=bool))
     if turn.size:  # continuous joints: one turn of the potentiometer around the reference (CONTINUOUS_POLICY)
-        q_lo[turn], q_hi[turn] = _turn_window(plant, reference, duration, turn)
+        q_lo[turn], q_hi[turn] = _turn_window(plant, reference, design_duration, turn)
         notes.append(CONTINUOUS_POLICY + " Here: " + ", ".join(
             f"{names[j]} [{q_lo[j]:.4g}, {q_hi[j]:.4g}] rad" for j in turn) + ".")
     if not (np.all(np.isfinite(q_lo)) and np.all(np.isfinite(q_hi))):
@@ -364,7 +370,7 @@ def board_spec(table: dict, plant, law, *, reference, duration: float, disturban
     obs = None
     if est == "observer":
         latency = T if opt["output_timing"] == "next_tick" else OBSERVER_PROVISIONAL_LATENCY * T
-        obs = observer_law(plant, law, reference=reference, duration=duration, latency_s=latency,
+        obs = observer_law(plant, law, reference=reference, duration=design_duration, latency_s=latency,
                            rad_per_count=rad_per_count, actuator_constant=k_act, table=opt,
                            disturbance_rms=disturbance_rms)
     notes.append(f"Measured: the joint angles, by potentiometers on the 12-bit ADC, counts "

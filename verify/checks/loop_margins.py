@@ -121,9 +121,12 @@ DELAY_MARGIN_OVER_LATENCY = 2.0
 #: (ours: 400 per decade resolve a peak of damping 0.3 % to 1 %; the peaks are then refined)
 GRID_PER_DECADE = 400
 GRID_DECADES = 5.0
-#: operating points along r(t) when the caller gives none (ours: the start, the end and three
-#: points between)
-DEFAULT_POINTS = 5
+#: operating points along r(t) when the caller gives none: evenly over [0, duration], then
+#: REFINE_ROUNDS rounds of the two midpoints beside the worst point so far (ours: 41 points, one
+#: every 2.5 % of the run, and 2 rounds to 1/160 of it; 5 points missed seed 000's Block Control
+#: arm's dip to +-1.27 dB at t = 0.5 s of its 10 s ramp, where its points gave +-3.83 dB)
+DEFAULT_POINTS = 41
+REFINE_ROUNDS = 2
 #: a closed-loop eigenvalue at or beyond this modulus is "not stable" (ours: one part in 1e9 off
 #: the unit circle, far above the eigenvalue solver's error on these well-scaled loops)
 STABLE_RADIUS = 1.0 - 1e-9
@@ -752,7 +755,7 @@ def _json(obj):
 
 
 def loop_margins(plant, law, reference, *, latency_s: float, estimator: VelocityEstimator, times=None,
-                 duration: float | None = None, z=None, rad_per_count=None) -> dict:
+                 duration: float | None = None, z=None, rad_per_count=None, points_n: int | None = None) -> dict:
     """The margins of the loop that runs, at points of r(t): the worst of them, and each point's.
 
     Parameters
@@ -767,9 +770,12 @@ def loop_margins(plant, law, reference, *, latency_s: float, estimator: Velocity
     estimator : VelocityEstimator
         The velocity the law gets (``VelocityEstimator.of_board(spec)``).
     times : sequence of float, optional
-        Operating points (s); default :data:`DEFAULT_POINTS` evenly over [0, duration].
+        Operating points (s); default :data:`DEFAULT_POINTS` evenly over [0, duration] and
+        :data:`REFINE_ROUNDS` rounds of midpoints beside the worst point.
     duration : float, optional
         Needed when ``times`` is not given.
+    points_n : int, optional
+        The even grid's size instead of :data:`DEFAULT_POINTS` (a screen: ``verify.driver.search``).
     z : array or callable, optional
         The law's internal state at the points: one array for all, or
         ``t -> z``; default ``law.z0``.
@@ -787,15 +793,17 @@ def loop_margins(plant, law, reference, *, latency_s: float, estimator: Velocity
         where the disk margin was smallest), ``quantization_u_rms`` (per
         joint, the largest), ``points`` (each point's own figures), ``method``.
     """
+    refine = 0
     if times is None:
         if duration is None:
             raise ValueError("give times or duration")
-        times = np.linspace(0.0, float(duration), DEFAULT_POINTS)
+        times, refine = np.linspace(0.0, float(duration), points_n or DEFAULT_POINTS), REFINE_ROUNDS
     times = [float(t) for t in np.atleast_1d(times)]
     names = list(getattr(plant, "joint_names", [f"u{i}" for i in range(law.nu)]))
-    points = []
     qrms = None
-    for t in times:
+
+    def at(t: float) -> dict:
+        nonlocal qrms
         r = np.asarray(reference(t), float).reshape(-1)
         q, v, a = _operating_point(plant, law, r)
         zt = law.z0 if z is None else (z(t) if callable(z) else z)
@@ -810,7 +818,18 @@ def loop_margins(plant, law, reference, *, latency_s: float, estimator: Velocity
             rms = loop.noise_rms_u(np.abs(np.asarray(rad_per_count, float)) / math.sqrt(12.0))
             m["quantization_u_rms"] = dict(zip(names, rms.tolist()))
             qrms = rms if qrms is None else np.maximum(qrms, rms)
-        points.append(m)
+        return m
+
+    points = [at(t) for t in times]
+    for _ in range(refine):  # a dip narrower than the grid: the midpoints beside the worst point
+        order = sorted(range(len(times)), key=lambda i: times[i])
+        times, points = [times[i] for i in order], [points[i] for i in order]
+        k = min(range(len(points)), key=lambda i: (points[i]["stable"], points[i]["multiloop"]["disk_margin_alpha"]))
+        new = [0.5 * (times[j] + times[k]) for j in (k - 1, k + 1) if 0 <= j < len(times)]
+        times += new
+        points += [at(t) for t in new]
+    order = sorted(range(len(times)), key=lambda i: times[i])
+    times, points = [times[i] for i in order], [points[i] for i in order]
     out = {"method": "frozen-time linearization at points of r(t); loop broken at the actuators; balanced "
                      "disk (sigma = 0), multi-loop from the D-scaled mu upper bound; delay margin from the "
                      "crossovers (Seiler, Packard & Gahinet 2020)",
@@ -842,7 +861,7 @@ def _worst(recs, times):
 
 
 def design_margins(st, spec, *, latency_s: float | None = None, estimator: VelocityEstimator | None = None,
-                   times=None, z=None) -> dict:
+                   times=None, z=None, points_n: int | None = None) -> dict:
     """:func:`loop_margins` of a prepared design (``verify.driver.pipeline.prepare``) on its board.
 
     Parameters
@@ -858,7 +877,7 @@ def design_margins(st, spec, *, latency_s: float | None = None, estimator: Veloc
     lat = st.law.period if latency_s is None else float(latency_s)
     est = VelocityEstimator.of_board(spec) if estimator is None else estimator
     return loop_margins(st.plant, st.law, st.scenario.reference, latency_s=lat, estimator=est, times=times,
-                        duration=st.scenario.duration, z=z, rad_per_count=spec.rad_per_count)
+                        duration=st.scenario.duration, z=z, rad_per_count=spec.rad_per_count, points_n=points_n)
 
 
 # ------------------------------------------------------------------------------------------------

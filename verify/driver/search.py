@@ -251,8 +251,16 @@ def _stages(st, cfg):
     return prepare_config(design_file.validate(cfg, st.path), st.path, name=st.name)
 
 
-def linear(st, c: Candidate) -> None:
-    """Stage 1: the build-time margins of candidate ``c``, scored against the requirements."""
+#: stage 1's even grid of operating points along r(t) (verify.checks.loop_margins.DEFAULT_POINTS is the gate's):
+#: a screen that ranks the candidates; each whole build then judges its own on the gate's denser grid
+SCREEN_POINTS = 9
+
+
+def linear(st, c: Candidate, *, points_n: int | None = None) -> None:
+    """Stage 1: the build-time margins of candidate ``c``, scored against the requirements.
+
+    ``points_n``: the even grid's size (default the gate's own grid and refinement; the tune's stage 1 passes
+    :data:`SCREEN_POINTS`)."""
     from ..board import table as board_mod
     from ..checks import loop_margins
     from .stages import board_of, board_requirements
@@ -264,7 +272,7 @@ def linear(st, c: Candidate) -> None:
             c.margins, c.bound_by = f"no board: {why}", "no board"
             return
         lat = spec.period if spec.output_timing == "next_tick" else board_mod.OBSERVER_PROVISIONAL_LATENCY * spec.period
-        m = loop_margins.design_margins(cst, spec, latency_s=lat)
+        m = loop_margins.design_margins(cst, spec, latency_s=lat, points_n=points_n)
         req = board_requirements(cst)
         ok, text = loop_margins.gate(m, min_gain_db=req.gain_margin_db, min_phase_deg=req.phase_margin_deg,
                                      delay_over_latency=req.delay_over_latency, multiloop=req.multiloop)

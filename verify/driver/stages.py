@@ -232,12 +232,12 @@ def _json_safe(obj):
 #: where a build keeps its numpy run for the design files that compare with it (under the output root)
 
 
-def _disturbance_rms(scenario) -> np.ndarray | None:
-    """RMS per joint of the experiment's disturbance torque over its duration (None without one)."""
+def _disturbance_rms(scenario, duration: float) -> np.ndarray | None:
+    """RMS per joint of the experiment's disturbance torque over ``duration`` (None without one)."""
     sim = scenario.simulator
     if not hasattr(sim, "disturbance_samples"):
         return None
-    t = np.arange(scenario.n_steps()) * sim.period
+    t = np.arange(int(round(duration / sim.period))) * sim.period  # as Scenario.n_steps
     w = np.asarray(sim.disturbance_samples(t), float)
     if w.size == 0 or not np.any(w):
         return None
@@ -262,8 +262,11 @@ def board_of(st: Stages):
     ref = st.reference
     source = ref if (ref is not None and sc.reference == ref.r) else sc.reference
     try:
+        # designed over the design's own experiment, verified over this build's run: a --duration build
+        # checks the image the full one ships
+        own = st.own_duration or sc.duration
         return board_mod.board_spec(table, st.plant, st.law, reference=source, duration=sc.duration,
-                                    disturbance_rms=_disturbance_rms(sc)), None
+                                    disturbance_rms=_disturbance_rms(sc, own), design_duration=own), None
     except OptionError as exc:
         raise _in(st.path, "board", exc) from None
 

@@ -42,7 +42,7 @@ import math
 import time
 from pathlib import Path
 
-from .search import TUNE_OPTIONS, Candidate, _flat, _flat_text, candidates, linear, merged
+from .search import TUNE_OPTIONS, Candidate, _flat, _flat_text, SCREEN_POINTS, candidates, linear, merged
 from .toml_out import to_toml, toml_value
 
 __all__ = ["run", "table_lines"]
@@ -98,7 +98,7 @@ def run(design_path, out_root="build", *, build, command: str = "synth-build --t
         raise ValueError(f"{design_path}: --tune tunes the loop that runs on a board; this design has none ({why})")
     cands = candidates(st, table, spec)
     for c in cands:
-        linear(st, c)
+        linear(st, c, points_n=SCREEN_POINTS)
     # whole builds: the candidates that pass the margins first, among them those that change fewest of the
     # law's options (the paper's gains are kept where the board allows them), then by their margins' slack
     order = sorted(cands, key=lambda c: (not c.margins_pass, len(c.overrides.get("law", {}).get("options", {})),
