@@ -383,3 +383,23 @@ def test_real_design_arm2(arm2):
     ok, msg = lm.gate(full)
     assert not ok and "elbow" in msg and "< ±6 dB" in msg
     assert lm.gate(short)[0]
+
+
+def test_the_default_grid_finds_a_dip_between_its_points():
+    """Seed 000's Block Control arm on the exact state dips at the ramp's peak velocity (t = 0.5 s of 10 s): the
+    gate's default grid and refinement report the worst that a brute-force 10 ms grid over the ramp finds (to
+    0.1 dB: the refinement's last step is 1/160 of the run, 62.5 ms), where five even points report the rest's."""
+    from pathlib import Path
+
+    from verify.driver import stages
+
+    st = stages.prepare(Path(__file__).resolve().parent.parent / "designs" / "arm3_hinf_block.toml")
+    spec, _ = stages.board_of(st)
+    exact = lm.VelocityEstimator("exact")
+    ml = lambda m: float(m["multiloop"]["disk_gain_margin_upper_db"])  # noqa: E731
+    brute = lm.design_margins(st, spec, latency_s=0.0, estimator=exact, times=np.arange(0.0, 1.0, 0.01))
+    default = lm.design_margins(st, spec, latency_s=0.0, estimator=exact)
+    five = lm.design_margins(st, spec, latency_s=0.0, estimator=exact, times=np.linspace(0.0, 10.0, 5))
+    assert ml(brute) < ml(five) - 1.0  # the dip is real and five points miss it
+    assert abs(ml(default) - ml(brute)) < 0.1 and abs(default["multiloop"]["t_s"] - brute["multiloop"]["t_s"]) < 0.07
+    assert len(default["points_t_s"]) == lm.DEFAULT_POINTS + 2 * lm.REFINE_ROUNDS

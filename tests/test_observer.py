@@ -208,3 +208,18 @@ def test_the_observer_is_generated_and_checked_like_the_law(tmp_path):
     assert m["loop_margins"]["estimator"]["kind"] == "observer"
     c_dir = tmp_path / "out" / "arm3_block_observer" / "c"
     assert (c_dir / "arm3hb_obs_law.c").exists() and "arm3hb_obs_step(&b->obs" in (c_dir / "arm3hb_board.c").read_text()
+
+
+def test_a_shorter_build_checks_the_observer_the_full_build_ships(tmp_path):
+    """The board is designed over the design's own experiment: a --duration 0.5 build's observer (operating point,
+    default torque noise from the reference's torque and the disturbance's RMS, gain) is the full build's, not one
+    of its own half-second run."""
+    from verify.driver import stages
+
+    path = _arm3_block_with(tmp_path, ['estimator = "observer"'])  # the default torque noise
+    full = stages.board_of(stages.prepare(path))[0].observer.extra["observer_design"]
+    od = stages.board_of(stages.prepare(path, duration=0.5))[0].observer.extra["observer_design"]
+    for a, b in zip(full.operating_point, od.operating_point):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(full.torque_noise, od.torque_noise)
+    np.testing.assert_array_equal(full.gain, od.gain)

@@ -86,3 +86,21 @@ def test_advice_names_only_knobs_measured_to_help_and_never_the_files_own(tmp_pa
     assert all(ov.get("board", {}).get("cutoff_hz") != spec.cutoff_hz for _, ov in steps)
     words = advice.margin_advice(st, spec, base_score=float("-inf"), exact_score=None)
     assert 'estimator = "observer"' in words and "from unstable" in words
+
+
+def test_advice_names_the_laws_own_limit_when_no_step_passes(monkeypatch):
+    """A step that helps but does not pass, on a law whose own exact-state loop already misses the requirement:
+    the advice names the step with its figures and the law's limit, not a search that cannot get past it."""
+    from verify.driver import advice
+
+    def fake_linear(st, c, points_n=None):
+        c.score, c.margins, c.margins_pass = -0.5, "stable; all joints ±1.3 dB, 8.7°", False
+
+    monkeypatch.setattr(advice, "neighbours", lambda st, spec: [("[law.options] gamma = 6.4",
+                                                                 {"law": {"options": {"gamma": 6.4}}})])
+    monkeypatch.setattr(search, "linear", fake_linear)
+    words = advice.margin_advice(None, None, base_score=-0.6, exact_score=-0.4)
+    assert "gamma = 6.4 (stable; all joints ±1.3 dB, 8.7°; the least slack by 0.1 to -0.5)" in words
+    assert "the law's own loop on the exact state" in words and "-0.4" in words and "--tune" not in words
+    words = advice.margin_advice(None, None, base_score=-0.6, exact_score=0.2)  # the law has the margin
+    assert "synth-build --tune searches them together" in words

@@ -98,8 +98,16 @@ def margin_advice(st, spec, *, base_score: float, exact_score: float | None) -> 
             gain = "from unstable" if not math.isfinite(base_score) else f"by {c.score - base_score:.3g}"
             named.append(f"{w} ({c.margins}; the least slack {gain} to {c.score:.3g})")
         passing = [w for w, c in better if c.margins_pass]
+        if passing:
+            tail = ""
+        elif exact_score is not None and exact_score < 0:
+            tail = (f"; none of them passes alone, and the limit is the law's own loop on the exact state, with no "
+                    f"latency, which already misses the requirement (least slack {exact_score:.3g}): no estimator "
+                    "gives more than the law has")
+        else:
+            tail = "; none of them passes alone: synth-build --tune searches them together"
         return ("to fix (measured one step from this design, of " + str(len(tried)) + " tried): " + "; ".join(named)
-                + ("" if passing else "; none of them passes alone: synth-build --tune searches them together"))
+                + tail)
     if exact_score is not None and exact_score < 0:
         return (f"no knob one step away helps (of {len(tried)} tried); the limit: the law's own loop on the exact "
                 f"state, with no latency, already misses the requirement (least slack {exact_score:.3g}): no "
