@@ -283,5 +283,6 @@ def test_what_the_design_files_say_of_their_failing_campaigns(tmp_path, design, 
         run = compiled_loop.state_loop(campaign._loops(job), campaign._host_controller(job, art.digest), x0=job.x0,
                                        R=job.board["reference"], n_steps=job.n_steps, period=job.period,
                                        factors=np.ones(3 * st.plant.nq), delayed=delayed)
-        passed.append(campaign.run_figures(job, 0, {**run, "factors": np.ones(3), "noise": None})["passed"])
+        nominal = {**run, "factors": np.ones(3 * st.plant.nq), "noise": None}
+        passed.append(campaign.run_figures(job, 0, nominal)["passed"])
     assert passed == [without_delay, with_delay]

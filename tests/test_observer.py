@@ -161,7 +161,8 @@ def _arm3_block_with(tmp_path, board_lines):
     text = (DESIGNS / "arm3_hinf_block.toml").read_text()
     text = text.split("\n[[variants]]")[0].replace('compare_with = ["arm3_hinf_pd_gravity", "arm3_hinf_continuous"]', "")
     # the design file's own estimator lines go: each test states the estimator it means
-    text = "\n".join(line for line in text.splitlines() if not line.startswith(("estimator", "observer_")))
+    text = "\n".join(line for line in text.splitlines()
+                     if not line.startswith(("estimator", "observer_", "measured_loop")))
     text = text.replace("[board]  ", "[board]\n" + "\n".join(board_lines) + "\n#", 1)
     path = tmp_path / "arm3_block_observer.toml"
     path.write_text(text)
