@@ -104,3 +104,23 @@ def test_advice_names_the_laws_own_limit_when_no_step_passes(monkeypatch):
     assert "the law's own loop on the exact state" in words and "-0.4" in words and "--tune" not in words
     words = advice.margin_advice(None, None, base_score=-0.6, exact_score=0.2)  # the law has the margin
     assert "synth-build --tune searches them together" in words
+
+
+def test_a_design_without_a_board_is_built_as_it_stands(tmp_path):
+    """--tune on a design with no board (seed 001's cart-table): nothing to tune against, so the design is built
+    as it stands and the command succeeds, saying why (a robot of more than 8 joints is the other case)."""
+    import contextlib
+    import io
+
+    from verify.driver import pipeline
+
+    text = io.StringIO()
+    with contextlib.redirect_stdout(text), contextlib.redirect_stderr(text):
+        rc = pipeline.main(["--tune", "--no-plots", "--duration", "1.0", "--out", str(tmp_path / "out"),
+                            str(DESIGNS / "cart_table_preview.toml")])
+    assert rc == 0, text.getvalue()
+    assert "no board, nothing to tune" in text.getvalue()
+    assert (tmp_path / "out" / "cart_table_preview" / "report.md").is_file()
+    res = tune.run(DESIGNS / "cart_table_preview.toml", tmp_path / "again", build=build, with_plots=False,
+                   duration=1.0)
+    assert res["no_board"] and res["candidates"] == [] and not res["build"].startswith("failed")

@@ -767,7 +767,12 @@ def main(argv=None) -> int:
             except Exception as exc:  # report every design, then fail
                 report(d, False, f"FAILED {d}: {type(exc).__name__}: {exc}")
                 continue
-            ok = res["chosen"] is not None and not str(res["build"]).startswith("failed")
+            failed = str(res["build"]).startswith("failed")
+            if res.get("no_board") is not None:
+                report(d, not failed, f"   -> {res['build']}: no board, nothing to tune ({res['no_board']}); "
+                                      f"{res['seconds']:.0f} s")
+                continue
+            ok = res["chosen"] is not None and not failed
             n_ready = sum(1 for c in res["candidates"] if c["ready"])
             report(d, ok, f"   -> {res['build']}: " + (f"ready with {res['chosen'] or 'the design as it stands'} "
                                                         f"({res['tuned_toml']})" if ok else

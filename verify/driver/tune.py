@@ -94,8 +94,16 @@ def run(design_path, out_root="build", *, build, command: str = "synth-build --t
     table = st.cfg.get("tune", {})
     opt = TUNE_OPTIONS.validate(dict(table))
     spec, why = board_of(st)
-    if spec is None:
-        raise ValueError(f"{design_path}: --tune tunes the loop that runs on a board; this design has none ({why})")
+    if spec is None:  # no board, no board gates to tune against: the design is built as it stands
+        result = {"design": str(design_path), "seed": opt["seed"], "candidates": [], "chosen": None, "no_board": why,
+                  "tuned_toml": None}
+        try:
+            result["build"] = str(build(design_path, out_root, with_plots=with_plots, check_golden=True,
+                                        command=command, duration=duration))
+        except Exception as exc:
+            result["build"] = f"failed: {type(exc).__name__}: {exc}"
+        result["seconds"] = time.perf_counter() - t0
+        return result
     cands = candidates(st, table, spec)
     for c in cands:
         linear(st, c, points_n=SCREEN_POINTS)
