@@ -399,7 +399,7 @@ def _install(tmp: Path, final: Path) -> None:
 
 def build(design_path, out_root="build", *, duration: float | None = None, update_golden: bool = False,
           with_plots: bool = True, check_golden: bool = True, command: str | None = None,
-          cfg: dict | None = None, name: str | None = None) -> Path:
+          cfg: dict | None = None, name: str | None = None, advise: bool = True) -> Path:
     """Build one design into ``out_root/<name>/`` and return that folder.
 
     Parameters
@@ -428,6 +428,9 @@ def build(design_path, out_root="build", *, duration: float | None = None, updat
         ``design_path``'s folder.
     name : str, optional
         With ``cfg``: the build folder's name (default: the file's stem).
+    advise : bool
+        When the margins gate fails, measure the knobs one step away (:mod:`verify.driver.advice`) and the law's
+        own exact-state loop (False: a tuning candidate, whose advice is the search's table).
 
     Raises
     ------
@@ -443,7 +446,8 @@ def build(design_path, out_root="build", *, duration: float | None = None, updat
     seen = {}  # what the build reached (its stages, board, metrics): a refusal shows it (verify.driver.refused)
     try:
         return _build(design_path, out_root, stage, seen, duration=duration, update_golden=update_golden,
-                      with_plots=with_plots, check_golden=check_golden, command=command, cfg=cfg, name=name)
+                      with_plots=with_plots, check_golden=check_golden, command=command, cfg=cfg, name=name,
+                      advise=advise)
     except NUMERIC_ERRORS as exc:  # numbers a stage could not handle: name the design, the stage and the cause
         failure = BuildFailed(design_path, stage[0], exc)
         _record_refusal(failure, design_path, out_root, seen, command or _call_text(design_path, out_root, duration))
@@ -466,7 +470,7 @@ def _record_refusal(exc: BaseException, design_path, out_root, seen: dict, comma
 
 
 def _build(design_path, out_root, stage: list, seen: dict, *, duration, update_golden, with_plots, check_golden,
-           command, cfg=None, name=None) -> Path:
+           command, cfg=None, name=None, advise=True) -> Path:
     """:func:`build`'s stages; ``stage[0]`` says which one runs, ``seen`` keeps what a refusal shows."""
     st = seen["st"] = (prepare(design_path, duration=duration) if cfg is None else
                        prepare_config(design_file.validate(cfg, design_path), design_path, duration=duration,
@@ -526,8 +530,8 @@ def _build(design_path, out_root, stage: list, seen: dict, *, duration, update_g
             measured["output_latency"] = latency
             assumed = board_assumptions.assess(st.cfg.get("board", {}), spec, measured.get("resolution"))
             checks += measured_checks
-            margins = board_margins(st, spec, latency)
-            if not margins.get("gate", {}).get("pass", True) and "score" in margins:
+            margins = board_margins(st, spec, latency, with_exact=advise)
+            if advise and not margins.get("gate", {}).get("pass", True) and "score" in margins:
                 # what to change: the knobs one step away that were measured to help (verify.driver.advice)
                 margins["gate"]["text"] += "; " + advice.margin_advice(st, spec, base_score=margins["score"],
                                                                         exact_score=margins["exact_state"]["score"])

@@ -387,7 +387,7 @@ def board_requirements(st: Stages):
         raise _in(st.path, "board.requirements", exc) from None
 
 
-def board_margins(st: Stages, spec, latency: dict) -> dict:
+def board_margins(st: Stages, spec, latency: dict, *, with_exact: bool = True) -> dict:
     """Disk and delay margins of the board's sampled-data loop at build time, and their gate.
 
     The loop as it runs (:func:`verify.checks.loop_margins.design_margins`): the
@@ -405,7 +405,7 @@ def board_margins(st: Stages, spec, latency: dict) -> dict:
     req = board_requirements(st)
     ok, text = loop_margins.gate(m, min_gain_db=req.gain_margin_db, min_phase_deg=req.phase_margin_deg,
                                  delay_over_latency=req.delay_over_latency, multiloop=req.multiloop, fix=None)
-    if not ok:  # the figures the advice is judged from (verify.driver.advice, in the pipeline)
+    if not ok and with_exact:  # the figures the advice is judged from (verify.driver.advice, in the pipeline)
         from ..checks.requirements import margin_slack as score
 
         exact = loop_margins.design_margins(st, spec, latency_s=0.0,

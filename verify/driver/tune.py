@@ -57,7 +57,8 @@ def _whole(st, c: Candidate, out_root: Path, build) -> None:
     c.built = True
     try:
         path = build(st.path, out_root, cfg=merged(st, c.overrides), name=f"{st.name}.candidate{c.index}",
-                     with_plots=False, check_golden=False, command="synth-build --tune (candidate)")
+                     with_plots=False, check_golden=False, command="synth-build --tune (candidate)",
+                     advise=False)  # the search's own table is a candidate's advice: none measured per build
     except Exception as exc:  # a failed check is this candidate's binding gate
         c.ready, c.bound_by = False, f"build failed: {str(exc).splitlines()[0][:200]}"
         return
