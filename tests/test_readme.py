@@ -149,3 +149,27 @@ def test_the_readme_points_to_nothing_outside_the_repository():
                   "PD control with computed feedforward of robot manipulators: a design procedure"):
         assert cited in " ".join(README.split()), f"README should cite the seed papers ({cited!r})"
 
+
+
+def test_the_designs_said_to_ship_are_the_gated_ones():
+    """README's "Six of the nine board designs ship": the ones named are the board designs whose readiness gates
+    their build (measured_loop = "gate", the default; a gated design that is not ready fails its build, which
+    tests/test_designs.py runs), the others say measured_loop = "report" with their reason."""
+    import tomllib
+
+    said = README.split("board designs ship an image:", 1)[1].split("\n\n", 1)[0]
+    shipped, rest = said.split("do not", 1)
+    boards = {}
+    for p in sorted((ROOT / "designs").glob("*.toml")):
+        cfg = tomllib.loads(p.read_text(encoding="utf-8"))
+        if cfg["plant"].get("robot") != "cart_table":  # every robot design has a board; the cart-table none
+            boards[p.stem] = cfg.get("board", {}).get("measured_loop", "gate")
+    named = set(re.findall(r"`([a-z0-9_]+)`", shipped))
+    assert named == {d for d, mode in boards.items() if mode == "gate"}
+    assert set(re.findall(r"`([a-z0-9_]+)`", rest)) >= {d for d, mode in boards.items() if mode == "report"}
+    words = {6: "Six", 7: "Seven", 5: "Five", 4: "Four"}
+    assert said.strip() and README.count(f"{words[len(named)]} of the {_number(len(boards))} board designs ship")
+
+
+def _number(n: int) -> str:
+    return {9: "nine", 10: "ten", 8: "eight"}[n]
