@@ -101,17 +101,19 @@ def margin_advice(st, spec, *, base_score: float, exact_score: float | None) -> 
         if passing:
             tail = ""
         elif exact_score is not None and exact_score < 0:
-            tail = (f"; none of them passes alone, and the limit is the law's own loop on the exact state, with no "
-                    f"latency, which already misses the requirement (least slack {exact_score:.3g}): no estimator "
-                    "gives more than the law has")
+            tail = "; none of them passes alone; " + _law_limit(exact_score)
         else:
             tail = "; none of them passes alone: synth-build --tune searches them together"
         return ("to fix (measured one step from this design, of " + str(len(tried)) + " tried): " + "; ".join(named)
                 + tail)
     if exact_score is not None and exact_score < 0:
-        return (f"no knob one step away helps (of {len(tried)} tried); the limit: the law's own loop on the exact "
-                f"state, with no latency, already misses the requirement (least slack {exact_score:.3g}): no "
-                "estimator gives more than the law has; change the law's gains, or state a lower requirement with "
-                "its reason ([board.requirements])")
+        return (f"no knob one step away helps (of {len(tried)} tried); {_law_limit(exact_score)}; change the law's "
+                "gains, or state a lower requirement with its reason ([board.requirements])")
     return (f"no knob one step away helps (of {len(tried)} tried); the limit is the board (the estimate's lag and "
             "the output latency against the law's bandwidth): synth-build --tune searches further")
+
+
+def _law_limit(exact_score: float) -> str:
+    """The physical limit a failed margins gate names when the law's own exact-state loop already misses it."""
+    return (f"the limit: the law's own loop on the exact state, with no latency, already misses the requirement "
+            f"(least slack {exact_score:.3g}): no estimator gives more than the law has")
